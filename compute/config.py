@@ -1,0 +1,194 @@
+"""One config dataclass per pipeline stage, holding the paper's defaults (Patra et al.).
+
+This module imports nothing heavy so that the CLI, the service and the viewer can build
+and validate configs cheaply. Each stage module reads only its own dataclass. Every
+``validate()`` raises ``InputError`` naming the option and the bad value.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from compute.errors import InputError
+
+
+def _check(cond: bool, name: str, value, want: str) -> None:
+    if not cond:
+        raise InputError(f"option {name}={value!r} is out of range ({want})")
+
+
+@dataclass
+class ReadConfig:
+    max_points: int = 200_000_000  # refuse larger scans rather than run out of memory
+    origin_round_m: float = 100.0  # local frame origin = input min rounded down to this
+
+    def validate(self):
+        _check(self.max_points > 0, "read.max_points", self.max_points, "> 0")
+        _check(self.origin_round_m > 0, "read.origin_round_m", self.origin_round_m, "> 0")
+
+
+@dataclass
+class OutlierConfig:
+    enabled: bool = True
+    k: int = 6  # paper: 6 nearest neighbours
+    std_ratio: float = 1.0  # paper: 1 sigma
+
+    def validate(self):
+        _check(1 <= self.k <= 100, "outliers.k", self.k, "1..100")
+        _check(0 < self.std_ratio <= 10, "outliers.std_ratio", self.std_ratio, "0..10")
+
+
+@dataclass
+class VoxelConfig:
+    enabled: bool = True
+    size_m: float = 0.02  # paper: 0.02 m
+
+    def validate(self):
+        _check(0.001 <= self.size_m <= 1.0, "voxel.size_m", self.size_m, "0.001..1 m")
+
+
+@dataclass
+class FloorConfig:
+    enabled: bool = True
+    cloth_resolution_factor: float = 50.0  # cloth resolution = factor x point spacing
+    iterations: int = 500
+    threshold_m: float = 0.5
+    rigidness: int = 3
+
+    def validate(self):
+        _check(1 <= self.cloth_resolution_factor <= 1000, "floor.cloth_resolution_factor",
+               self.cloth_resolution_factor, "1..1000")
+        _check(1 <= self.iterations <= 10000, "floor.iterations", self.iterations, "1..10000")
+        _check(0 < self.threshold_m <= 5, "floor.threshold_m", self.threshold_m, "0..5 m")
+
+
+@dataclass
+class SpacingConfig:
+    method: str = "knn"  # knn | delaunay (paper)
+    sample: int = 200_000  # points sampled for the estimate
+    min_radius_m: float = 0.03  # guard for r = PS (5 - 16 PS)
+    max_radius_m: float = 0.5
+
+    def validate(self):
+        _check(self.method in ("knn", "delaunay"), "spacing.method", self.method, "knn|delaunay")
+
+
+@dataclass
+class FeaturesConfig:
+    radius_m: float | None = None  # None: the support radius from the spacing stage
+    max_nn: int = 0  # 0: no cap
+    workers: int = 0  # 0: all cores
+
+    def validate(self):
+        _check(self.radius_m is None or 0 < self.radius_m <= 1, "features.radius_m", self.radius_m, "0..1 m")
+
+
+@dataclass
+class JointSetsConfig:
+    planarity_min: float = 0.8  # paper
+    min_cluster_size: int = 10_000  # paper, at ~300 k planar points; scaled (docs/design.md)
+    min_samples: int = 100  # paper; scaled likewise
+    paper_planar_points: int = 300_000  # the planar-point count the paper's values refer to
+    max_cluster_points: int = 60_000  # subsample for clustering, labels transferred
+    merge_angle_deg: float = 10.0  # merge clusters whose axial means are closer than this
+
+    def validate(self):
+        _check(0 <= self.planarity_min < 1, "joint_sets.planarity_min", self.planarity_min, "0..1")
+        _check(self.min_cluster_size >= 2, "joint_sets.min_cluster_size", self.min_cluster_size, ">= 2")
+        _check(self.min_samples >= 1, "joint_sets.min_samples", self.min_samples, ">= 1")
+
+
+@dataclass
+class JointPlanesConfig:
+    min_points: int = 100  # paper, at 0.02 m voxels; scaled with density
+    link_radius_m: float | None = None  # None: support radius
+    max_angle_deg: float = 20.0  # a point joins a plane only within this of the set mean
+    outline: str = "concave"  # concave | convex
+
+    def validate(self):
+        _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
+        _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
+
+
+@dataclass
+class BoltsConfig:
+    enabled: bool = True
+    method: str = "dgcnn"  # dgcnn | geometric
+    curvature_percentile: float = 90.0  # paper
+    roi_radius_m: float = 0.15  # paper
+    min_component_points: int = 3  # at the 0.02 m voxel grid a bar keeps ~10 points
+    threshold: float = 0.5  # paper: p > 0.5
+    weights: str | None = None  # None: the committed weights in compute/bolts/weights/
+    roof_normal_scale_m: float = 0.75  # scale of the excavation-surface normal estimate
+
+    def validate(self):
+        _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
+        _check(50 <= self.curvature_percentile < 100, "bolts.curvature_percentile",
+               self.curvature_percentile, "50..100")
+        _check(0.02 <= self.roi_radius_m <= 1, "bolts.roi_radius_m", self.roi_radius_m, "0.02..1 m")
+        _check(0 < self.threshold < 1, "bolts.threshold", self.threshold, "0..1")
+
+
+@dataclass
+class AssessmentConfig:
+    enabled: bool = True
+    cone_half_angle_deg: float = 15.0  # paper
+    bolt_length_m: float = 2.4
+    persistence_margin_m: float = 0.0
+
+    def validate(self):
+        _check(0 < self.cone_half_angle_deg <= 90, "assessment.cone_half_angle_deg",
+               self.cone_half_angle_deg, "0..90")
+        _check(0 < self.bolt_length_m <= 20, "assessment.bolt_length_m", self.bolt_length_m, "0..20 m")
+        _check(self.persistence_margin_m >= 0, "assessment.persistence_margin_m",
+               self.persistence_margin_m, ">= 0")
+
+
+@dataclass
+class WriteConfig:
+    enabled: bool = True
+
+
+@dataclass
+class ReportsConfig:
+    enabled: bool = True
+    projection: str = "equal_angle"  # equal_angle (Wulff) | equal_area (Schmidt)
+    bolt_colour: str = "exposed_length"  # exposed_length | roof_deviation
+
+    def validate(self):
+        _check(self.projection in ("equal_angle", "equal_area"), "reports.projection",
+               self.projection, "equal_angle|equal_area")
+
+
+@dataclass
+class UsdConfig:
+    enabled: bool = True
+    glb: bool = True
+    usdz: bool = True
+    usdz_max_points: int = 200_000
+
+    def validate(self):
+        _check(self.usdz_max_points >= 0, "usd.usdz_max_points", self.usdz_max_points, ">= 0")
+
+
+@dataclass
+class PipelineConfig:
+    read: ReadConfig = field(default_factory=ReadConfig)
+    outliers: OutlierConfig = field(default_factory=OutlierConfig)
+    voxel: VoxelConfig = field(default_factory=VoxelConfig)
+    floor: FloorConfig = field(default_factory=FloorConfig)
+    spacing: SpacingConfig = field(default_factory=SpacingConfig)
+    features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    joint_sets: JointSetsConfig = field(default_factory=JointSetsConfig)
+    joint_planes: JointPlanesConfig = field(default_factory=JointPlanesConfig)
+    bolts: BoltsConfig = field(default_factory=BoltsConfig)
+    assessment: AssessmentConfig = field(default_factory=AssessmentConfig)
+    write: WriteConfig = field(default_factory=WriteConfig)
+    reports: ReportsConfig = field(default_factory=ReportsConfig)
+    usd: UsdConfig = field(default_factory=UsdConfig)
+
+    def validate(self) -> "PipelineConfig":
+        for name in self.__dataclass_fields__:
+            sub = getattr(self, name)
+            if hasattr(sub, "validate"):
+                sub.validate()
+        return self

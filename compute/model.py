@@ -1,0 +1,266 @@
+"""The one result model. JSON (results.json), gRPC messages, USD stages and the viewer
+all read and write these dataclasses; see docs/results.md for the public contract.
+
+All coordinates are in the *input frame* (e.g. mine grid, metres, float64). Consumers
+that need float32 subtract ``InputInfo.frame_offset`` themselves.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA = "rocksupport.results/1"
+GT_SCHEMA = "rocksupport.groundtruth/1"
+
+Vec3 = list[float]
+
+
+def _clean(obj: Any) -> Any:
+    """Convert numpy scalars/arrays inside dataclass dicts to plain JSON types."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _from_dict(cls, d: dict):
+    """Build dataclass ``cls`` from a dict, ignoring unknown keys (forward compatible)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass
+class InputInfo:
+    path: str
+    points_raw: int
+    points_processed: int | None = None
+    frame_offset: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])  # added to local coords
+    format: str | None = None
+    point_spacing_m: float | None = None
+    support_radius_m: float | None = None
+
+
+@dataclass
+class JointSet:
+    id: int
+    dip_deg: float
+    dip_direction_deg: float
+    normal: Vec3  # upward unit normal (set pole is its opposite, lower hemisphere)
+    fisher_k: float
+    alpha95_deg: float
+    point_count: int
+    plane_count: int = 0
+    spacing_m: float | None = None  # normal spacing between its planes along the pole
+    persistence_m: float | None = None  # typical plane extent
+
+
+@dataclass
+class Plane:
+    id: int
+    set_id: int
+    centroid: Vec3
+    normal: Vec3  # upward unit normal
+    dip_deg: float
+    dip_direction_deg: float
+    point_count: int
+    area_m2: float
+    outline: list[Vec3]  # closed polygon on the plane (first vertex not repeated)
+
+
+@dataclass
+class Bolt:
+    id: int
+    centroid: Vec3
+    head: Vec3  # exposed end
+    collar: Vec3  # where the bar enters the rock
+    axis: Vec3  # unit, collar -> into rock
+    exposed_length_m: float
+    roof_deviation_deg: float | None
+    trend_deg: float  # of the downward-pointing sense of the axis
+    plunge_deg: float
+    point_count: int = 0
+    score: float = 1.0
+    length_m: float | None = None  # total bar length if known (proposals); else assessment default
+    status: str = "asBuilt"  # asBuilt | proposed | removed
+    crossed_plane_ids: list[int] = field(default_factory=list)
+    crossed_set_ids: list[int] = field(default_factory=list)
+    inside_cone_set_ids: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Crossing:
+    bolt_id: int
+    plane_id: int
+    set_id: int
+    beta_deg: float  # bolt-joint angle, 90 - psi
+    depth_m: float  # along the bar from the collar
+    point: Vec3
+
+
+@dataclass
+class Assessment:
+    cone_half_angle_deg: float
+    bolt_length_m: float
+    persistence_margin_m: float
+    bolts_outside_all_cones: list[int]
+    unsupported_set_ids: list[int]
+    per_set_bolt_count: dict[str, int]  # set id (as string, JSON keys) -> bolts inside its cone
+    crossings: list[Crossing] = field(default_factory=list)
+    per_set_crossing_count: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class Result:
+    input: InputInfo
+    sets: list[JointSet] | None = None
+    planes: list[Plane] | None = None
+    bolts: list[Bolt] | None = None
+    assessment: Assessment | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+    schema: str = SCHEMA
+    messages: list[str] = field(default_factory=list)  # human-readable notes (e.g. "no planar rock")
+
+    # ---- JSON -------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d = {"schema": d.pop("schema"), **d}
+        return _clean(d)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Result":
+        schema = d.get("schema")
+        if schema != SCHEMA:
+            raise ValueError(f"results: unsupported schema {schema!r}, expected {SCHEMA!r}")
+        a = d.get("assessment")
+        assessment = None
+        if a is not None:
+            a = dict(a)
+            a["crossings"] = [_from_dict(Crossing, c) for c in a.get("crossings", [])]
+            assessment = _from_dict(Assessment, a)
+        opt = lambda key, c: None if d.get(key) is None else [_from_dict(c, x) for x in d[key]]  # noqa: E731
+        return cls(
+            input=_from_dict(InputInfo, d["input"]),
+            sets=opt("sets", JointSet),
+            planes=opt("planes", Plane),
+            bolts=opt("bolts", Bolt),
+            assessment=assessment,
+            timings_s=dict(d.get("timings_s", {})),
+            messages=list(d.get("messages", [])),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Result":
+        path = Path(path)
+        if path.is_dir():
+            path = path / "results.json"
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: cannot read results ({e})") from None
+        return cls.from_dict(d)
+
+    def save(self, path: str | Path) -> None:
+        from compute.atomic import atomic_write_text
+
+        atomic_write_text(path, self.to_json())
+
+
+# ---- ground truth written by the simulator (docs/ground-truth.md) -----------------------
+@dataclass
+class GTSet:
+    id: int
+    dip_deg: float  # orientation actually sampled (orientation-tensor mean of its facets)
+    dip_direction_deg: float
+    normal: Vec3
+    kappa: float
+    spacing_m: float
+    persistence_m: float
+    nominal_dip_deg: float | None = None
+    nominal_dip_direction_deg: float | None = None
+
+
+@dataclass
+class GTFace:
+    id: int  # plane id used in the per-point labels
+    set_id: int
+    centroid: Vec3
+    normal: Vec3  # upward unit normal
+    area_m2: float  # exposed area on the excavation surface
+    extent_m: float  # largest dimension of the exposed face
+    point_count: int = 0
+
+
+@dataclass
+class GTBolt:
+    id: int
+    head: Vec3  # exposed end of the bar
+    collar: Vec3  # where the bar enters the rock
+    tip: Vec3  # embedded end (collar + axis * (length - exposed))
+    axis: Vec3  # unit, collar -> into rock
+    exposed_length_m: float
+    length_m: float
+    diameter_m: float
+    surface_normal: Vec3  # excavation normal at the collar (into the drive)
+    deviation_deg: float
+    location: str  # back | wall | face
+    raw_point_count: int = 0  # bar points (plate and nut excluded)
+    plate_point_count: int = 0
+
+
+@dataclass
+class GroundTruth:
+    seed: int
+    frame_offset: Vec3
+    sets: list[GTSet]
+    faces: list[GTFace]
+    bolts: list[GTBolt]
+    drive: dict[str, Any] = field(default_factory=dict)  # width, height, length, trend, ...
+    distractors: list[dict[str, Any]] = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)  # point counts, timing
+    schema: str = GT_SCHEMA
+
+    def to_json(self) -> str:
+        return json.dumps(_clean(dataclasses.asdict(self)), indent=1)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GroundTruth":
+        path = Path(path)
+        if path.is_dir():
+            path = path / "gt.json"
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: cannot read ground truth ({e})") from None
+        if d.get("schema") != GT_SCHEMA:
+            raise ValueError(f"{path}: unsupported ground-truth schema {d.get('schema')!r}")
+        return cls(
+            seed=d["seed"],
+            frame_offset=d["frame_offset"],
+            sets=[_from_dict(GTSet, x) for x in d["sets"]],
+            faces=[_from_dict(GTFace, x) for x in d["faces"]],
+            bolts=[_from_dict(GTBolt, x) for x in d["bolts"]],
+            drive=d.get("drive", {}),
+            distractors=d.get("distractors", []),
+            stats=d.get("stats", {}),
+        )
+
+
+# Per-point class labels in the simulator's labels file
+CLASS_NAMES = ("rock", "floor", "shotcrete", "bolt", "plate_nut", "distractor", "face")
+CLASS_ID = {n: i for i, n in enumerate(CLASS_NAMES)}

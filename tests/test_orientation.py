@@ -1,0 +1,49 @@
+"""Orientation conventions (DEVELOPERS.md): dip/dd from upward normals, axial statistics."""
+import numpy as np
+import pytest
+
+from compute import orientation as o
+
+
+@pytest.mark.parametrize("dip,dd", [(0, 0), (30, 0), (45, 90), (60, 180), (75, 235), (89.5, 359), (90, 10)])
+def test_dip_dd_round_trip_either_sense(dip, dd):
+    n = o.dip_dd_to_normal(dip, dd)
+    for s in (1, -1):
+        d, a = o.normal_to_dip_dd(s * n)
+        assert d == pytest.approx(dip, abs=1e-9)
+        if 0 < dip < 90:
+            assert a == pytest.approx(dd, abs=1e-9)
+
+
+def test_dip_direction_is_azimuth_of_downward_dip_line():
+    # plane dipping 30 towards east: upward normal tilts east, so dd = 90
+    n = np.array([np.sin(np.radians(30)), 0.0, np.cos(np.radians(30))])
+    dip, dd = o.normal_to_dip_dd(n)
+    assert dip == pytest.approx(30) and dd == pytest.approx(90)
+
+
+def test_pole_and_line_trend_plunge():
+    t, p = o.pole_trend_plunge(60, 100)
+    assert t == pytest.approx(280) and p == pytest.approx(30)
+    # vertical roof bolt (axis up into the rock) plots at the centre
+    t, p = o.line_trend_plunge(np.array([0, 0, 1.0]))
+    assert p == pytest.approx(90)
+    # a bolt pointing up and to the north: its downward sense points south
+    t, p = o.line_trend_plunge(np.array([0, np.cos(np.radians(60)), np.sin(np.radians(60))]))
+    assert t == pytest.approx(180) and p == pytest.approx(60)
+    v = o.trend_plunge_to_vector(t, p)
+    assert o.axial_angle_deg(v, [0, 0.5, np.sqrt(3) / 2]) == pytest.approx(0, abs=1e-6)
+
+
+def test_axial_mean_of_subvertical_set_does_not_split():
+    rng = np.random.default_rng(0)
+    mean = o.dip_dd_to_normal(88, 40)
+    n = o.unit(mean + rng.normal(0, 0.05, (2000, 3)))
+    n *= rng.choice([-1, 1], size=(2000, 1))  # random senses, as normals come out of PCA
+    m = o.orientation_tensor_mean(n)
+    assert o.axial_angle_deg(m, mean) < 0.5
+    k, a95 = o.fisher_stats(n)
+    # tangent-plane scatter sigma = 0.05 rad per component -> Fisher K ~ 1/sigma^2 = 400
+    assert 350 < k < 450
+    # alpha95 ~ 140 / sqrt(K N) degrees
+    assert a95 == pytest.approx(140 / np.sqrt(k * 2000), rel=0.1)
