@@ -123,6 +123,60 @@ class Assessment:
 
 
 @dataclass
+class PointCloud:
+    """The processed cloud as written to ``points.ply``. N points, input frame.
+
+    xyz: (N, 3) float64; set_id, plane_id, bolt_id: (N,) int32 (-1 = none);
+    intensity: (N,) float32 or None; normals: (N, 3) float32 unit or None.
+    """
+
+    xyz: np.ndarray
+    set_id: np.ndarray
+    plane_id: np.ndarray
+    bolt_id: np.ndarray
+    intensity: np.ndarray | None = None
+    normals: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    def save(self, path: str | Path) -> None:
+        from compute.plyio import write_ply
+
+        cols = {"x": self.xyz[:, 0], "y": self.xyz[:, 1], "z": self.xyz[:, 2]}
+        cols = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
+        if self.intensity is not None:
+            cols["intensity"] = np.asarray(self.intensity, dtype=np.float32)
+        if self.normals is not None:
+            for i, k in enumerate(("nx", "ny", "nz")):
+                cols[k] = np.asarray(self.normals[:, i], dtype=np.float32)
+        for k in ("set_id", "plane_id", "bolt_id"):
+            cols[k] = np.asarray(getattr(self, k), dtype=np.int32)
+        write_ply(path, cols)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PointCloud":
+        from compute.plyio import read_ply
+
+        c = read_ply(path)
+        for k in ("x", "y", "z", "set_id", "plane_id", "bolt_id"):
+            if k not in c:
+                raise ValueError(f"{path}: points.ply has no {k!r} property")
+        xyz = np.stack([c["x"], c["y"], c["z"]], axis=1).astype(np.float64)
+        normals = None
+        if all(k in c for k in ("nx", "ny", "nz")):
+            normals = np.stack([c["nx"], c["ny"], c["nz"]], axis=1).astype(np.float32)
+        return cls(
+            xyz=xyz,
+            set_id=c["set_id"].astype(np.int32),
+            plane_id=c["plane_id"].astype(np.int32),
+            bolt_id=c["bolt_id"].astype(np.int32),
+            intensity=c["intensity"].astype(np.float32) if "intensity" in c else None,
+            normals=normals,
+        )
+
+
+@dataclass
 class Result:
     input: InputInfo
     sets: list[JointSet] | None = None
@@ -132,10 +186,16 @@ class Result:
     timings_s: dict[str, float] = field(default_factory=dict)
     schema: str = SCHEMA
     messages: list[str] = field(default_factory=list)  # human-readable notes (e.g. "no planar rock")
+    points: PointCloud | None = field(default=None, repr=False)  # not in JSON: points.ply
 
     # ---- JSON -------------------------------------------------------------------------
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
+        pts, self.points = self.points, None
+        try:
+            d = dataclasses.asdict(self)
+        finally:
+            self.points = pts
+        d.pop("points", None)
         d = {"schema": d.pop("schema"), **d}
         return _clean(d)
 
@@ -165,7 +225,8 @@ class Result:
         )
 
     @classmethod
-    def load(cls, path: str | Path) -> "Result":
+    def load(cls, path: str | Path, with_points: bool = False) -> "Result":
+        """Read results.json (a folder or the file); ``with_points`` also reads points.ply."""
         path = Path(path)
         if path.is_dir():
             path = path / "results.json"
@@ -173,7 +234,10 @@ class Result:
             d = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: cannot read results ({e})") from None
-        return cls.from_dict(d)
+        r = cls.from_dict(d)
+        if with_points:
+            r.points = PointCloud.load(path.parent / "points.ply")
+        return r
 
     def save(self, path: str | Path) -> None:
         from compute.atomic import atomic_write_text

@@ -47,3 +47,21 @@ def test_axial_mean_of_subvertical_set_does_not_split():
     assert 350 < k < 450
     # alpha95 ~ 140 / sqrt(K N) degrees
     assert a95 == pytest.approx(140 / np.sqrt(k * 2000), rel=0.1)
+
+
+def test_result_json_and_points_round_trip(tmp_path):
+    from compute.model import InputInfo, JointSet, PointCloud, Result
+
+    pts = PointCloud(
+        xyz=np.array([[402310.123456, 7005120.5, -1240.25], [402311.0, 7005121.0, -1239.0]]),
+        set_id=np.array([0, -1], np.int32), plane_id=np.array([3, -1], np.int32),
+        bolt_id=np.array([-1, 7], np.int32), intensity=np.array([0.5, 0.25], np.float32),
+    )
+    r = Result(input=InputInfo(path="x.ply", points_raw=10, frame_offset=[402300.0, 7005100.0, -1300.0]),
+               sets=[JointSet(0, 68.0, 114.0, [0.8, -0.3, 0.37], 50.0, 1.2, 1000)], points=pts)
+    (tmp_path / "results.json").write_text(r.to_json())
+    pts.save(tmp_path / "points.ply")
+    back = Result.load(tmp_path, with_points=True)
+    assert back.sets[0].dip_direction_deg == 114.0 and back.bolts is None
+    assert np.array_equal(back.points.xyz, pts.xyz)  # float64 kept exactly at mine-grid offsets
+    assert back.points.bolt_id.tolist() == [-1, 7]
