@@ -30,16 +30,33 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return _clean(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
+        obj = obj.item()  # np.float64 is a float too: fall through to the finiteness check
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
 
 
 def _from_dict(cls, d: dict):
-    """Build dataclass ``cls`` from a dict, ignoring unknown keys (forward compatible)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in d.items() if k in names})
+    """Build dataclass ``cls`` from a dict, ignoring unknown keys (forward compatible).
+
+    JSON leaves out None values, so an absent optional field (annotated ``... | None``)
+    reads back as None; any other absent required field is a ValueError naming it.
+    """
+    if not isinstance(d, dict):
+        raise ValueError(f"{cls.__name__}: expected an object, got {type(d).__name__}")
+    fields = dataclasses.fields(cls)
+    kw = {f.name: d[f.name] for f in fields if f.name in d}
+    missing = []
+    for f in fields:
+        if f.name in kw or f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+            continue
+        if "None" in str(f.type):
+            kw[f.name] = None
+        else:
+            missing.append(f.name)
+    if missing:
+        raise ValueError(f"{cls.__name__}: missing field(s) {', '.join(missing)}")
+    return cls(**kw)
 
 
 @dataclass
@@ -215,7 +232,7 @@ class Result:
             assessment = _from_dict(Assessment, a)
         opt = lambda key, c: None if d.get(key) is None else [_from_dict(c, x) for x in d[key]]  # noqa: E731
         return cls(
-            input=_from_dict(InputInfo, d["input"]),
+            input=_from_dict(InputInfo, d.get("input")),
             sets=opt("sets", JointSet),
             planes=opt("planes", Plane),
             bolts=opt("bolts", Bolt),
@@ -234,7 +251,10 @@ class Result:
             d = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: cannot read results ({e})") from None
-        r = cls.from_dict(d)
+        try:
+            r = cls.from_dict(d)
+        except (ValueError, TypeError, AttributeError) as e:
+            raise ValueError(f"{path}: {e}") from None
         if with_points:
             r.points = PointCloud.load(path.parent / "points.ply")
         return r
