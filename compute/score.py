@@ -325,11 +325,11 @@ def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreCon
 
 
 # ---- presentation --------------------------------------------------------------------------
-def _fmt(v, pct: bool = False, unit: str = "") -> str:
+def _fmt(v, pct: bool = False, unit: str = "", nd: int = 2) -> str:
     if v is None:
         return "n/a"
     if isinstance(v, float):
-        return f"{100 * v:.1f} %" if pct else f"{v:.3g}{unit}"
+        return f"{100 * v:.1f} %" if pct else f"{v:.{nd}f}{unit}"
     return f"{v}{unit}"
 
 
@@ -352,7 +352,7 @@ def format_table(s: dict) -> str:
             f"{_fmt(st['mean_angle_deg'])} deg")
         for m in st["matches"]:
             row(f"  GT {m['gt_id']} ({m['gt_dip_deg']:.1f}/{m['gt_dip_direction_deg']:05.1f}) -> {m['id']}",
-                f"ddip {m['ddip_deg']:+.2f}  ddd {_fmt(m['ddd_deg'])}  angle {m['angle_deg']:.2f}")
+                f"ddip {m['ddip_deg']:+.2f}  ddd {_fmt(m['ddd_deg'])}  angle {m['angle_deg']:.2f} deg")
     pl = s["planes"]
     lines.append("joint planes")
     if not pl["available"]:
@@ -373,7 +373,8 @@ def format_table(s: dict) -> str:
                 f"  R {_fmt(m['recall'], True)}  F1 {_fmt(m['f1'], True)}")
         row("axis error median / mean", f"{_fmt(bo['axis_error_deg']['median'])} / "
             f"{_fmt(bo['axis_error_deg']['mean'])} deg")
-        row("exposed length |error| median", _fmt(bo["exposed_length_abs_error_m"]["median"], unit=" m"))
+        row("exposed length |error| median / bias", f"{_fmt(bo['exposed_length_abs_error_m']['median'], unit=' m', nd=4)} / "
+            f"{_fmt(bo['exposed_length_bias_m'], unit=' m', nd=4)}")
         if "fp_near_distractors" in bo:
             per = bo.get("fp_near_distractors_per_length")
             row("false bolts near distractors", f"{bo['fp_near_distractors']}"
