@@ -133,6 +133,15 @@ class AssessmentConfig:
     enabled: bool = True
     cone_half_angle_deg: float = 15.0  # paper
     bolt_length_m: float = 2.4
+    candidate_link_m: float = 0.05  # link radius of candidate components (processed cloud)
+    roi_spacing_m: float = 0.1  # ROI centres cover each component at most this far apart
+    roi_feature_radius_m: float = 0.025  # covariance radius for ROI points (full resolution)
+    instance_link_m: float = 0.03  # bar points closer than this belong to one bolt
+    min_bolt_points: int = 5  # full-resolution bar points for a bolt
+    min_exposed_m: float = 0.02  # shorter protrusions are rejected
+    max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
+    max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
+    label_reach_m: float = 0.02  # processed point -> nearest ROI point label within this
     persistence_margin_m: float = 0.0
 
     def validate(self):
@@ -140,6 +149,11 @@ class AssessmentConfig:
                self.cone_half_angle_deg, "0..90")
         _check(0 < self.bolt_length_m <= 20, "assessment.bolt_length_m", self.bolt_length_m, "0..20 m")
         _check(self.persistence_margin_m >= 0, "assessment.persistence_margin_m",
+        _check(0 < self.roi_spacing_m <= self.roi_radius_m, "bolts.roi_spacing_m", self.roi_spacing_m,
+               "0..roi_radius_m")
+        _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
+               self.roi_feature_radius_m, "0.005..0.2 m")
+        _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
                self.persistence_margin_m, ">= 0")
 
 

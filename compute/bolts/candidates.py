@@ -1,0 +1,70 @@
+"""Bolt candidates: high-curvature points -> connected components -> ROI centres.
+
+Works on the processed (voxelised) cloud. A bar keeps only ~10 voxel points, its plate
+and nut more, so the size filter is deliberately loose (recall first); the network
+sorts the regions out. Every component is covered by ROI centres spaced at most
+``spacing`` apart, so a long component (a rock edge that touches a bolt) still gets the
+bolt inside some ROI.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+
+def radius_components(xyz: np.ndarray, link_m: float) -> np.ndarray:
+    """Connected components of points linked within ``link_m``. xyz (N, 3) -> labels (N,)."""
+    n = len(xyz)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    pairs = cKDTree(xyz).query_pairs(link_m, output_type="ndarray")
+    g = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(g, directed=False)[1]
+
+
+def candidate_components(xyz: np.ndarray, curvature: np.ndarray, percentile: float,
+                         link_m: float, min_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """High-curvature points grouped into components.
+
+    xyz (N, 3), curvature (N,) -> (idx (K,) indices into xyz of kept candidate points,
+    comp (K,) component label per kept point, 0..C-1). Components below ``min_points``
+    are dropped.
+    """
+    if len(xyz) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    thr = np.percentile(curvature, percentile)
+    idx = np.flatnonzero(curvature > thr)
+    comp = radius_components(xyz[idx], link_m)
+    sizes = np.bincount(comp)
+    keep = sizes[comp] >= min_points
+    idx, comp = idx[keep], comp[keep]
+    _, comp = np.unique(comp, return_inverse=True)
+    return idx, comp.astype(np.int64)
+
+
+def cover_centres(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """Greedy farthest-point cover: centres (C, 3) so every point of pts (P, 3) lies within
+    ``spacing`` of one. The first centre is the point nearest the centroid."""
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    d = np.linalg.norm(pts - pts.mean(0), axis=1)
+    first = int(np.argmin(d))
+    centres = [pts[first]]
+    dist = np.linalg.norm(pts - pts[first], axis=1)
+    while dist.max() > spacing:
+        j = int(np.argmax(dist))
+        centres.append(pts[j])
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[j], axis=1))
+    return np.asarray(centres)
+
+
+def roi_centres(xyz: np.ndarray, idx: np.ndarray, comp: np.ndarray, spacing: float) -> np.ndarray:
+    """ROI centres (R, 3) covering every candidate component (see ``cover_centres``)."""
+    if len(idx) == 0:
+        return np.zeros((0, 3))
+    order = np.argsort(comp, kind="stable")
+    bounds = np.flatnonzero(np.diff(comp[order])) + 1
+    out = [cover_centres(xyz[idx[g]], spacing) for g in np.split(order, bounds)]
+    return np.concatenate(out, axis=0)

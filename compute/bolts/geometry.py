@@ -1,0 +1,194 @@
+"""Per-bolt geometry from labelled bar points: instances, axis, collar, head, metrics.
+
+All inputs and outputs in the local frame, metres. The bar points (plate and nut are
+not labelled bolt by the segmenter) give the axis by PCA; the surrounding rock (the
+processed cloud, bolt neighbourhood excluded) gives the excavation surface: a plane
+fitted at ``ring`` distance from the axis gives the collar, a plane at
+``surface_scale`` the excavation normal for the roof deviation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from compute.bolts.candidates import radius_components
+from compute.orientation import axial_angle_deg, unit
+
+
+@dataclass
+class BoltGeom:
+    centroid: np.ndarray  # (3,) of the bar points
+    head: np.ndarray  # (3,) exposed end
+    collar: np.ndarray  # (3,) axis meets the rock surface
+    axis: np.ndarray  # (3,) unit, collar -> into rock
+    exposed_length_m: float
+    roof_deviation_deg: float | None
+    surface_normal: np.ndarray  # (3,) unit, into the drive
+    point_count: int
+    radial_rms_m: float  # RMS distance of bar points from the axis
+
+
+def fit_line(pts: np.ndarray, iters: int = 2, keep_m: float = 0.025) -> tuple[np.ndarray, np.ndarray]:
+    """Robust PCA line (centre (3,), unit direction (3,)) through pts (P, 3): points
+    farther than ``keep_m`` from the current line are dropped and the fit repeated."""
+    sel = pts
+    c, d = pts.mean(0), np.array([0.0, 0.0, 1.0])
+    for _ in range(iters + 1):
+        c = sel.mean(0)
+        if len(sel) >= 2:
+            _, _, vt = np.linalg.svd(sel - c, full_matrices=False)
+            d = vt[0]
+        r = _line_dist(pts, c, d)
+        nxt = pts[r <= keep_m]
+        if len(nxt) < max(3, len(pts) // 2):
+            break
+        sel = nxt
+    return c, unit(d)
+
+
+def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
+                 centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axis (centre (3,), unit direction (3,)) of a bar of known ``radius`` through pts
+    (P, 3): robust least squares of (distance to axis - radius), started from each
+    direction in ``inits``; the best fit wins. Short stubs, where PCA is ambiguous,
+    are decided by the known radius."""
+    from scipy.optimize import least_squares
+
+    best = None
+    for d0 in inits:
+        d0 = unit(d0)
+        u = unit(np.cross(d0, [1.0, 0, 0] if abs(d0[0]) < 0.9 else [0, 1.0, 0]))
+        v = np.cross(d0, u)
+        # shift the start so the bar surface, not its centre line, holds the points
+        c0 = centre
+
+        def res(x, d0=d0, u=u, v=v, c0=c0):
+            d = unit(d0 + x[0] * u + x[1] * v)
+            c = c0 + x[2] * u + x[3] * v
+            return _line_dist(pts, c, d) - radius
+
+        sol = least_squares(res, np.zeros(4), loss="soft_l1", f_scale=0.004, max_nfev=200)
+        if best is None or sol.cost < best[0]:
+            x = sol.x
+            best = (sol.cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
+    return best[1], best[2]
+
+
+def _line_dist(pts: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    v = pts - c
+    return np.linalg.norm(v - np.outer(v @ d, d), axis=1)
+
+
+def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
+    return c, vt[2]
+
+
+def _surface_crossing(c: np.ndarray, d: np.ndarray, rock: np.ndarray, sc: np.ndarray,
+                      sn: np.ndarray) -> np.ndarray:
+    """Where the line c + t d meets the rock surface: a quadratic height field
+    w(u, v) fitted to ``rock`` in the frame of the surface plane (sc, sn), then the
+    crossing found by bisection on t (|t| <= 0.6 m). Falls back to the plane."""
+    u = unit(np.cross(sn, [1.0, 0, 0] if abs(sn[0]) < 0.9 else [0, 1.0, 0]))
+    v = np.cross(sn, u)
+    q = rock - sc
+    uu, vv, ww = q @ u, q @ v, q @ sn
+    A = np.stack([np.ones_like(uu), uu, vv, uu * uu, uu * vv, vv * vv], 1)
+    coef = np.linalg.lstsq(A, ww, rcond=None)[0]
+
+    def gap(t):
+        p = c + t * d - sc
+        a, b = p @ u, p @ v
+        return p @ sn - coef @ np.array([1.0, a, b, a * a, a * b, b * b])
+
+    lo, hi = -0.6, 0.6
+    glo, ghi = gap(lo), gap(hi)
+    if glo * ghi > 0:  # no crossing in range: intersect the plane instead
+        return c + d * float(np.dot(sc - c, sn) / np.dot(d, sn))
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        gm = gap(mid)
+        if gm * glo > 0:
+            lo, glo = mid, gm
+        else:
+            hi = mid
+    return c + 0.5 * (lo + hi) * d
+
+
+def instances(pts: np.ndarray, link_m: float, merge_gap_m: float = 0.12,
+              merge_angle_deg: float = 15.0, merge_offset_m: float = 0.025) -> np.ndarray:
+    """Instance label (P,) per bar point: radius components, then components of one bar
+    split by occlusion merged when collinear (axes within ``merge_angle_deg``, each
+    centroid within ``merge_offset_m`` of the other's line, ends within ``merge_gap_m``)."""
+    lab = radius_components(pts, link_m)
+    if len(pts) == 0:
+        return lab
+    changed = True
+    while changed:
+        changed = False
+        ids = np.unique(lab)
+        if len(ids) < 2:
+            break
+        lines = {i: fit_line(pts[lab == i]) for i in ids}
+        trees = {i: cKDTree(pts[lab == i]) for i in ids}
+        for a in ids:
+            for b in ids:
+                if b <= a:
+                    continue
+                gap = trees[a].query(pts[lab == b], k=1)[0].min()
+                if gap > merge_gap_m:
+                    continue
+                (ca, da), (cb, db) = lines[a], lines[b]
+                small = min((lab == a).sum(), (lab == b).sum()) < 4
+                coll = (axial_angle_deg(da, db) <= merge_angle_deg or small) and \
+                    _line_dist(cb[None], ca, da)[0] <= merge_offset_m and \
+                    _line_dist(ca[None], cb, db)[0] <= merge_offset_m * (3 if small else 1)
+                if coll:
+                    lab[lab == b] = a
+                    changed = True
+                    break
+            if changed:
+                break
+    _, lab = np.unique(lab, return_inverse=True)
+    return lab
+
+
+def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
+                  ring: tuple[float, float] = (0.1, 0.3), surface_scale: float = 0.75,
+                  exclude_m: float = 0.2, bar_radius: float | None = 0.011) -> BoltGeom | None:
+    """Geometry of one bolt from its bar points (P, 3) and the rock cloud (N, 3) + tree.
+
+    ``bar_radius``: known bar radius for a cylinder fit of the axis (None: PCA only).
+    None when there is no rock around it to define the surface.
+    """
+    c, d = fit_line(bar)
+    near = rock_tree.query_ball_point(c, surface_scale)
+    if len(near) < 10:
+        return None
+    rock = rock_xyz[near]
+    rd = _line_dist(rock, c, d)
+    far = rock[rd > exclude_m]
+    if len(far) < 10:
+        far = rock[rd > ring[0]]
+        if len(far) < 10:
+            return None
+    sc, sn = _plane(far)
+    if np.dot(sn, c - sc) < 0:  # surface normal points into the drive, towards the bar
+        sn = -sn
+    if bar_radius:
+        c, d = fit_cylinder(bar, bar_radius, [d, sn], c)
+    if np.dot(d, sn) > 0:  # axis collar -> into rock
+        d = -d
+    ringpts = rock[(rd >= ring[0]) & (rd <= ring[1])]
+    collar = _surface_crossing(c, d, ringpts if len(ringpts) >= 12 else far, sc, sn)
+    proj = (bar - collar) @ (-d)
+    exposed = float(max(proj.max(), 0.0))
+    head = collar - d * exposed
+    return BoltGeom(
+        centroid=bar.mean(0), head=head, collar=collar, axis=unit(d), exposed_length_m=exposed,
+        roof_deviation_deg=float(axial_angle_deg(d, sn)), surface_normal=unit(sn),
+        point_count=len(bar), radial_rms_m=float(np.sqrt(np.mean(_line_dist(bar, c, d) ** 2))),
+    )

@@ -1,0 +1,93 @@
+"""Regions of interest cut from the full-resolution cleaned cloud, and network inputs.
+
+A ``RoiSet`` holds R spherical ROIs over a *pool*: the union of their points, each
+pool point with its three normalised eigenvalues (local covariance at
+``feature_radius`` in the full-resolution cloud). Network input per ROI point:
+(xyz - centre) / radius and the eigenvalues divided by their sum (scale free).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass
+class RoiSet:
+    centres: np.ndarray  # (R, 3) local frame
+    radius: float  # m
+    pool_idx: np.ndarray  # (U,) indices into the full-resolution cloud
+    pool_xyz: np.ndarray  # (U, 3)
+    pool_feat: np.ndarray  # (U, 3) eigenvalues / their sum
+    members: list[np.ndarray]  # R arrays of indices into the pool
+
+    def __len__(self) -> int:
+        return len(self.centres)
+
+    def inputs(self, r: int, sel: np.ndarray) -> np.ndarray:
+        """Network input (6, len(sel)) float32 for ROI r's members ``sel`` (pool indices)."""
+        xyz = (self.pool_xyz[sel] - self.centres[r]) / self.radius
+        return np.concatenate([xyz, self.pool_feat[sel]], axis=1).T.astype(np.float32)
+
+
+def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
+    """Mask (M,) of points whose grid cell (size ``reach``) touches a centre's 3x3x3 block."""
+    lo = xyz.min(0) if len(xyz) else np.zeros(3)
+    dims = np.floor((xyz.max(0) - lo) / reach).astype(np.int64) + 3
+
+    def key(c):
+        return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+
+    cc = np.floor((centres - lo) / reach).astype(np.int64) + 1
+    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    need = np.unique(key((cc[:, None, :] + off[None]).reshape(-1, 3)))
+    pk = key(np.floor((xyz - lo) / reach).astype(np.int64) + 1)
+    pos = np.clip(np.searchsorted(need, pk), 0, len(need) - 1)
+    return need[pos] == pk
+
+
+def normalised_eigenvalues(ref_xyz: np.ndarray, query_xyz: np.ndarray, radius: float) -> np.ndarray:
+    """Eigenvalues l1 >= l2 >= l3 of the covariance within ``radius`` (neighbours from
+    ref_xyz (M, 3)) at query_xyz (Q, 3), divided by their sum -> (Q, 3) float32 (zeros with fewer than 3 neighbours)."""
+    from compute.features import compute_features
+
+    f = compute_features(ref_xyz, radius, query=query_xyz)
+    ev = np.asarray(f["eigenvalues"] if isinstance(f, dict) else f.eigenvalues, dtype=np.float64)
+    s = ev.sum(1, keepdims=True)
+    out = ev / np.where(s > 0, s, 1.0)  # points without a neighbourhood stay (0, 0, 0)
+    return out.astype(np.float32)
+
+
+def cut_rois(full_xyz: np.ndarray, centres: np.ndarray, radius: float,
+             feature_radius: float) -> RoiSet:
+    """ROIs of ``radius`` around ``centres`` (R, 3) in the full-resolution cloud (M, 3)."""
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    if len(centres) == 0 or len(full_xyz) == 0:
+        z = np.zeros((0, 3))
+        return RoiSet(centres, radius, np.zeros(0, np.int64), z, z.astype(np.float32), [])
+    near = np.flatnonzero(_near_cells_mask(full_xyz, centres, radius + feature_radius))
+    sub = full_xyz[near]
+    tree = cKDTree(sub)
+    lists = tree.query_ball_point(centres, radius)
+    allm = np.unique(np.concatenate([np.asarray(m, dtype=np.int64) for m in lists] + [np.zeros(0, np.int64)]))
+    remap = np.full(len(sub), -1, dtype=np.int64)
+    remap[allm] = np.arange(len(allm))
+    members = [remap[np.asarray(m, dtype=np.int64)] for m in lists]
+    pool_xyz = sub[allm]
+    feat = normalised_eigenvalues(sub, pool_xyz, feature_radius) if len(allm) else np.zeros((0, 3), np.float32)
+    return RoiSet(centres, radius, near[allm], pool_xyz, feat, members)
+
+
+def cover_chunks(m: int, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Split range(m) at random into chunks of exactly n (the last one padded with random
+    repeats), so a fixed-size network labels every one of m points exactly once."""
+    perm = rng.permutation(m)
+    k = max(1, -(-m // n))
+    chunks = []
+    for i in range(k):
+        c = perm[i * n:(i + 1) * n]
+        if len(c) < n:
+            c = np.concatenate([c, rng.choice(m, n - len(c), replace=m < n - len(c))])
+        chunks.append(c)
+    return chunks

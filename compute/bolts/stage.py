@@ -1,0 +1,131 @@
+"""The bolts pipeline stage: candidates -> ROIs -> segmentation -> bolt geometry.
+
+``detect(...)`` is the pure function (local frame arrays in, ``Detection`` out) shared by
+the stage, the training/validation code and the benchmark; ``bolts_stage(ctx, cfg)``
+adapts it to the pipeline ``Context``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from compute.bolts.candidates import candidate_components, roi_centres
+from compute.bolts.geometry import BoltGeom, bolt_geometry, instances
+from compute.bolts.roi import RoiSet, cut_rois
+
+
+@dataclass
+class Detection:
+    bolts: list[BoltGeom]  # local frame
+    scores: list[float]
+    pool_bolt_id: np.ndarray  # (U,) instance per ROI pool point, -1 none
+    pool_prob: np.ndarray  # (U,)
+    rois: RoiSet
+    candidate_idx: np.ndarray  # (K,) processed-cloud indices of candidate points
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def candidates_and_rois(xyz, curvature, full_xyz, cfg) -> tuple[np.ndarray, RoiSet]:
+    """Candidate points of the processed cloud and the ROIs cut around them from full_xyz."""
+    idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
+                                     cfg.candidate_link_m, cfg.min_component_points)
+    centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
+    return idx, cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
+
+
+def segment(rois: RoiSet, cfg) -> np.ndarray:
+    """Bolt probability (U,) per ROI pool point with the configured method."""
+    if len(rois.pool_idx) == 0:
+        return np.zeros(0)
+    if cfg.method == "geometric":
+        from compute.bolts.geometric import predict_pool as geo
+
+        return geo(rois)
+    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model, predict_pool
+
+    model, meta = cached_model(str(cfg.weights or DEFAULT_WEIGHTS))
+    return predict_pool(model, rois, int(meta.get("n_points", 512)))
+
+
+def _valid(g: BoltGeom, cfg) -> bool:
+    return (cfg.min_exposed_m <= g.exposed_length_m <= cfg.max_exposed_m
+            and g.radial_rms_m <= cfg.max_radial_rms_m)
+
+
+def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
+           progress=None) -> Detection:
+    """Bolts in a processed cloud xyz (N, 3) with curvature (N,), ROIs cut from the
+    full-resolution cloud full_xyz (M, 3); all local frame, metres."""
+    tm = {}
+    t0 = time.perf_counter()
+    cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg)
+    tm["candidates_rois"] = time.perf_counter() - t0
+    if progress:
+        progress(0.2, f"{len(rois)} ROIs from {len(cidx)} candidate points")
+    t0 = time.perf_counter()
+    prob = segment(rois, cfg)
+    tm["segment"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    is_bolt = prob > cfg.threshold
+    pool_id = np.full(len(prob), -1, dtype=np.int32)
+    bolts, scores = [], []
+    if is_bolt.any():
+        bidx = np.flatnonzero(is_bolt)
+        lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
+        tree = cKDTree(xyz)
+        for i in range(lab.max() + 1):
+            members = bidx[lab == i]
+            if len(members) < cfg.min_bolt_points:
+                continue
+            g = bolt_geometry(rois.pool_xyz[members], xyz, tree, surface_scale=cfg.roof_normal_scale_m)
+            if g is None or not _valid(g, cfg):
+                continue
+            pool_id[members] = len(bolts)
+            bolts.append(g)
+            scores.append(float(prob[members].mean()))
+    tm["geometry"] = time.perf_counter() - t0
+    return Detection(bolts, scores, pool_id, prob, rois, cidx, tm)
+
+
+def processed_labels(xyz: np.ndarray, det: Detection, reach_m: float) -> np.ndarray:
+    """Carry pool instance ids to the processed cloud: a processed point within ``reach_m``
+    of a bolt pool point takes the id of its nearest pool point -> (N,) int32, -1 none."""
+    out = np.full(len(xyz), -1, dtype=np.int32)
+    if not det.bolts:
+        return out
+    d, _ = cKDTree(det.rois.pool_xyz[det.pool_bolt_id >= 0]).query(xyz, k=1, distance_upper_bound=reach_m)
+    cand = np.flatnonzero(np.isfinite(d))
+    _, j = cKDTree(det.rois.pool_xyz).query(xyz[cand], k=1)
+    out[cand] = det.pool_bolt_id[j]
+    return out
+
+
+def bolts_stage(ctx, cfg) -> None:
+    """Fill ctx.bolt_id (N,) and ctx.result.bolts (input frame)."""
+    from compute.errors import InputError
+    from compute.model import Bolt
+    from compute.orientation import line_trend_plunge
+
+    if ctx.xyz is None or ctx.curvature is None:
+        raise InputError("bolts: needs the processed cloud and its curvature (features stage)")
+    full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
+    det = detect(ctx.xyz, np.asarray(ctx.curvature), full, cfg,
+                 progress=lambda f, m: ctx.progress("bolts", f, m))
+    ctx.check_cancel()
+    ctx.bolt_id = processed_labels(ctx.xyz, det, cfg.label_reach_m)
+    out = []
+    for i, (g, s) in enumerate(zip(det.bolts, det.scores)):
+        tr, pl = line_trend_plunge(g.axis)
+        out.append(Bolt(
+            id=i, centroid=ctx.to_input_frame(g.centroid).tolist(), head=ctx.to_input_frame(g.head).tolist(),
+            collar=ctx.to_input_frame(g.collar).tolist(), axis=[float(v) for v in g.axis],
+            exposed_length_m=float(g.exposed_length_m), roof_deviation_deg=g.roof_deviation_deg,
+            trend_deg=float(tr), plunge_deg=float(pl), point_count=int(g.point_count), score=float(s),
+        ))
+    ctx.result.bolts = out
+    ctx.extra["bolts_timings_s"] = {k: round(v, 4) for k, v in det.timings.items()}
+    if not out:
+        ctx.result.messages.append("bolts: no rock bolts found")

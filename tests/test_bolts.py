@@ -1,0 +1,252 @@
+"""Bolt identification on tiny hand-built scenes: a rough rock surface with bolts (bar,
+plate, nut) sampled like a dense scan. Real computations throughout; no training here
+beyond a few optimiser steps on one batch."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compute.config import BoltsConfig
+from compute.orientation import axial_angle_deg, unit
+
+
+# ---- scene ---------------------------------------------------------------------------------
+def _frame(axis):
+    a = unit(np.asarray(axis, float))
+    t = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    t = unit(t)
+    return a, t, np.cross(a, t)
+
+
+def _cylinder(rng, p0, axis, length, radius, spacing):
+    a, u, v = _frame(axis)
+    n = max(int(2 * np.pi * radius * length / spacing**2), 8)
+    s = rng.uniform(0, length, n)
+    th = rng.uniform(0, 2 * np.pi, n)
+    return p0 + np.outer(s, a) + radius * (np.outer(np.cos(th), u) + np.outer(np.sin(th), v))
+
+
+def _disc(rng, centre, normal, radius, spacing, dome=0.0):
+    a, u, v = _frame(normal)
+    n = max(int(np.pi * radius**2 / spacing**2), 8)
+    r = radius * np.sqrt(rng.uniform(0, 1, n))
+    th = rng.uniform(0, 2 * np.pi, n)
+    h = dome * (1 - (r / radius) ** 2)
+    return centre + np.outer(r * np.cos(th), u) + np.outer(r * np.sin(th), v) + np.outer(h, a)
+
+
+def surface_z(x, y):
+    """Rock surface height of the test roof: gently rough, 3 m up."""
+    return 3.0 + 0.03 * np.sin(3.1 * x) * np.cos(2.3 * y) + 0.01 * np.sin(11 * x + 7 * y)
+
+
+def make_roof(rng, size=1.6, spacing=0.006, noise=0.002):
+    """Roof points (z = surface_z) over [0, size]^2, jittered grid, range noise."""
+    g = np.arange(0, size, spacing)
+    x, y = np.meshgrid(g, g)
+    x = x.ravel() + rng.uniform(-spacing / 2, spacing / 2, x.size)
+    y = y.ravel() + rng.uniform(-spacing / 2, spacing / 2, y.size)
+    z = surface_z(x, y) + rng.normal(0, noise, x.size)
+    return np.stack([x, y, z], 1)
+
+
+def make_bolt(rng, collar, axis_into_rock, exposed, spacing=0.004):
+    """(bar points, plate+nut points) of a bolt whose bar leaves the rock at ``collar``."""
+    a = unit(axis_into_rock)
+    head = collar - a * exposed
+    bar = _cylinder(rng, head, a, exposed, 0.011, spacing)
+    plate = _disc(rng, collar - a * 0.006, -a, 0.075, spacing, dome=-0.01)
+    nut = _cylinder(rng, collar - a * 0.04, a, 0.03, 0.02, spacing)
+    bar = bar[(bar - collar) @ (-a) > 0.045]  # the plate and nut cover the bar's root
+    return bar, np.concatenate([plate, nut])
+
+
+def roof_scene(rng, bolts):
+    """Roof + bolts. bolts: list of (x, y, axis, exposed). Returns xyz (M, 3), cls (M,)
+    with 0 rock, 3 bar, 4 plate/nut, and the GT list of (collar, axis, exposed)."""
+    pts, cls, gt = [make_roof(rng)], [None], []
+    for x, y, axis, exposed in bolts:
+        collar = np.array([x, y, surface_z(x, y)])
+        bar, pn = make_bolt(rng, collar, axis, exposed)
+        pts += [bar, pn]
+        cls += [3, 4]
+        gt.append((collar, unit(axis), exposed))
+    cls[0] = 0
+    lab = np.concatenate([np.full(len(p), c) for p, c in zip(pts, cls)])
+    return np.concatenate(pts), lab, gt
+
+
+def processed(xyz):
+    """Voxel centroids at 0.02 m and their curvature (the pipeline's processed cloud)."""
+    from compute.features import compute_features
+    from compute.preprocess import voxel_grid
+
+    cent, _, _ = voxel_grid(xyz, 0.02)
+    return cent, compute_features(cent, 0.058).curvature
+
+
+def tilt(deg, azimuth_deg=0.0):
+    """Unit axis into the roof (+z) tilted by ``deg`` towards ``azimuth_deg``."""
+    t, az = np.radians(deg), np.radians(azimuth_deg)
+    return np.array([np.sin(t) * np.sin(az), np.sin(t) * np.cos(az), np.cos(t)])
+
+
+BOLTS = [(0.4, 0.4, tilt(0), 0.12), (1.2, 0.5, tilt(40, 90), 0.2), (0.6, 1.2, tilt(15, 200), 0.07)]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(7)
+    xyz, cls, gt = roof_scene(rng, BOLTS)
+    cent, curv = processed(xyz)
+    return xyz, cls, gt, cent, curv
+
+
+# ---- candidates and ROIs -------------------------------------------------------------------
+def test_candidates_cover_every_bar_point(scene):
+    from compute.bolts.stage import candidates_and_rois
+
+    xyz, cls, gt, cent, curv = scene
+    cfg = BoltsConfig()
+    cidx, rois = candidates_and_rois(cent, curv, xyz, cfg)
+    assert 0 < len(cidx) < 0.2 * len(cent)
+    covered = np.zeros(len(xyz), bool)
+    covered[rois.pool_idx] = True
+    bar = cls == 3
+    assert covered[bar].mean() >= 0.99
+    # every ROI member lies within the ROI radius of its centre
+    for r, m in enumerate(rois.members):
+        d = np.linalg.norm(rois.pool_xyz[m] - rois.centres[r], axis=1)
+        assert d.max() <= cfg.roi_radius_m + 1e-9
+
+
+def test_cover_chunks_label_every_point_once():
+    from compute.bolts.roi import cover_chunks
+
+    rng = np.random.default_rng(0)
+    for m in (1, 7, 512, 513, 2000):
+        ch = cover_chunks(m, 512, rng)
+        assert all(len(c) == 512 for c in ch)
+        seen = np.concatenate([np.unique(c) for c in ch])
+        assert np.array_equal(np.sort(np.unique(seen)), np.arange(m))
+        first = np.concatenate([c[: min(512, m - i * 512)] for i, c in enumerate(ch)])
+        assert np.array_equal(np.sort(first), np.arange(m))
+
+
+# ---- geometry ------------------------------------------------------------------------------
+def test_geometry_of_true_bar_points(scene):
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.geometry import bolt_geometry
+
+    xyz, cls, gt, cent, curv = scene
+    tree = cKDTree(cent)
+    bar_pts = xyz[cls == 3]
+    from compute.bolts.candidates import radius_components
+
+    lab = radius_components(bar_pts, 0.03)
+    assert lab.max() + 1 == len(gt)
+    for collar, axis, exposed in gt:
+        k = np.argmin([np.linalg.norm(bar_pts[lab == i].mean(0) - collar) for i in range(len(gt))])
+        g = bolt_geometry(bar_pts[lab == k], cent, tree)
+        assert g is not None
+        assert float(axial_angle_deg(g.axis, axis)) < 2.0
+        assert np.dot(g.axis, axis) > 0  # collar -> into the rock
+        assert abs(g.exposed_length_m - exposed) < 0.012
+        assert np.linalg.norm(g.collar - collar) < 0.03
+        dev = float(axial_angle_deg(axis, [0, 0, 1]))
+        assert abs(g.roof_deviation_deg - dev) < 4.0
+
+
+def test_instances_merge_a_split_bar_and_keep_neighbours_apart():
+    from compute.bolts.geometry import instances
+
+    rng = np.random.default_rng(3)
+    a = _cylinder(rng, np.array([0, 0, 0.0]), [0, 0, 1], 0.05, 0.011, 0.004)
+    b = _cylinder(rng, np.array([0, 0, 0.09]), [0, 0, 1], 0.06, 0.011, 0.004)  # 4 cm occlusion gap
+    c = _cylinder(rng, np.array([0.05, 0, 0.0]), [1, 0, 0], 0.1, 0.011, 0.004)  # crossing, not collinear
+    d = _cylinder(rng, np.array([1.0, 0, 0.0]), [0, 0, 1], 0.1, 0.011, 0.004)  # another bolt 1 m away
+    lab = instances(np.concatenate([a, b, d]), 0.03)
+    na, nb = len(a), len(b)
+    assert len(np.unique(lab[: na + nb])) == 1
+    assert lab[na + nb:].min() != lab[0] and len(np.unique(lab)) == 2
+    lab2 = instances(np.concatenate([b, c]), 0.03)
+    assert len(np.unique(lab2)) == 2
+
+
+# ---- the network ---------------------------------------------------------------------------
+def test_dgcnn_shapes_and_a_few_steps_reduce_the_loss(tmp_path):
+    import torch
+
+    from compute.bolts.dgcnn import BoltDGCNN, load_model, save_model, weighted_bce
+
+    torch.manual_seed(0)
+    torch.set_num_threads(2)
+    m = BoltDGCNN(k=8, width=16, emb=32)
+    x = torch.randn(4, 6, 128)
+    y = (x[:, 0] > 0.8).float()  # a learnable rule: "bolt" where x is large
+    opt = torch.optim.Adam(m.parameters(), 1e-2)
+    losses = []
+    for _ in range(8):
+        opt.zero_grad()
+        loss = weighted_bce(m(x), y, pos_weight=3.0)
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert m(x).shape == (4, 128)
+    assert losses[-1] < 0.8 * losses[0]
+    save_model(m, tmp_path / "w.pt", {"n_points": 128})
+    m2, meta = load_model(tmp_path / "w.pt")
+    m.eval()
+    with torch.no_grad():
+        assert torch.allclose(m(x), m2(x), atol=1e-5)
+    assert meta["n_points"] == 128
+
+
+def test_edgeconv_split_equals_the_plain_edge_mlp():
+    """W [x_j - x_i, x_i] computed the cheap way equals the textbook edge feature MLP."""
+    import torch
+
+    from compute.bolts.dgcnn import EdgeConv, gather_neighbours, knn
+
+    torch.manual_seed(1)
+    ec = EdgeConv(5, 7, 4).eval()
+    x = torch.randn(2, 5, 30)
+    idx = knn(x, 4)
+    xj = gather_neighbours(x, idx)  # B C N k
+    xi = x.unsqueeze(-1).expand_as(xj)
+    e = torch.cat([xj - xi, xi], 1)
+    w = torch.cat([ec.nb.weight[:, :, 0], ec.ctr.weight[:, :, 0]], 1)  # W [x_j - x_i, x_i]
+    plain = ec.act(ec.bn(torch.einsum("oc,bcnk->bonk", w, e))).max(-1).values
+    with torch.no_grad():
+        assert torch.allclose(ec(x, idx), plain, atol=1e-5)
+    # kNN: each point's first neighbour is itself
+    assert torch.equal(idx[:, :, 0], torch.arange(30).expand(2, 30))
+
+
+# ---- the geometric baseline, end to end ----------------------------------------------------
+def test_geometric_baseline_finds_vertical_and_40_degree_bolts(scene):
+    from compute.bolts.stage import detect
+
+    xyz, cls, gt, cent, curv = scene
+    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"))
+    found = 0
+    for collar, axis, exposed in gt:
+        d = [np.linalg.norm(g.collar - collar) for g in det.bolts]
+        if d and min(d) < 0.05:
+            g = det.bolts[int(np.argmin(d))]
+            assert float(axial_angle_deg(g.axis, axis)) < 5
+            found += 1
+    assert found >= 2  # the 7 cm stub behind its nut may be too short for a bar test
+    assert any(abs(g.roof_deviation_deg - 40) < 5 for g in det.bolts)
+    assert len(det.bolts) <= len(gt)
+
+
+def test_no_bolt_roof_gives_zero_bolts():
+    from compute.bolts.stage import detect
+
+    rng = np.random.default_rng(11)
+    xyz = make_roof(rng)
+    cent, curv = processed(xyz)
+    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"))
+    assert det.bolts == []
