@@ -1,0 +1,127 @@
+"""Camera presets, first-person walk/fly and the plan-view minimap (scene frame)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .design import DesignModel
+
+EYE_HEIGHT_M = 1.7
+
+
+class Navigator:
+    """Camera poses for the drive of ``model``; ``apply(client, pose)`` sets one."""
+
+    def __init__(self, model: DesignModel, eye_height: float = EYE_HEIGHT_M):
+        self.model, self.surface, self.eye = model, model.surface, eye_height
+        s = self.surface
+        self.length = float(np.ptp(s.xyz @ s.drive_dir))
+        self.across = np.cross([0.0, 0.0, 1.0], s.drive_dir)
+
+    def eye_at(self, x: float, y: float) -> float:
+        return self.surface.floor_z(x, y) + self.eye
+
+    def presets(self) -> dict[str, dict]:
+        s, d = self.surface, self.surface.drive_dir
+        c = s.centre.copy()
+        eye_c = np.array([c[0], c[1], self.eye_at(c[0], c[1])])
+        start = c - d * (0.5 * self.length - 0.5)
+        start[2] = self.eye_at(start[0], start[1])
+        end = c + d * 0.5 * self.length
+        end[2] = start[2]
+        span = max(self.length, 5.0)
+        return {
+            "look up at the back": dict(position=eye_c, look_at=eye_c + np.array([0, 0, 3.0]) + 0.3 * d, up=d),
+            "along the drive": dict(position=start, look_at=end, up=(0, 0, 1)),
+            "reset": dict(position=c - self.across * 0.9 * span + np.array([0, 0, 0.5 * span]) - d * 0.3 * span,
+                          look_at=c, up=(0, 0, 1)),
+        }
+
+    def bolt_pose(self, bolt_id: int) -> dict:
+        b = self.model.bolt(bolt_id)
+        head = self.model.to_scene(b.head)
+        axis = np.asarray(b.axis)
+        pos = head - axis * 2.5
+        pos[2] = max(pos[2], self.surface.floor_z(pos[0], pos[1]) + 0.5)
+        return dict(position=pos, look_at=head, up=(0, 0, 1))
+
+    def plane_pose(self, plane_id: int) -> dict:
+        p = self.model.plane_by_id[plane_id]
+        c = self.model.to_scene(p.centroid)
+        n = np.asarray(p.normal)
+        if np.dot(n, self.surface.inward(c)) < 0:
+            n = -n
+        pos = c + n * 4.0
+        pos[2] = max(pos[2], self.surface.floor_z(pos[0], pos[1]) + 0.5)
+        return dict(position=pos, look_at=c, up=(0, 0, 1))
+
+    @staticmethod
+    def apply(client, pose: dict) -> None:
+        with client.atomic():
+            client.camera.up_direction = tuple(float(v) for v in pose["up"])
+            client.camera.position = tuple(float(v) for v in pose["position"])
+            client.camera.look_at = tuple(float(v) for v in pose["look_at"])
+
+    def keep_eye_height(self, client) -> bool:
+        """Walk mode: put the camera back at eye height above the floor (True if moved)."""
+        p = np.asarray(client.camera.position, dtype=np.float64)
+        want = self.eye_at(p[0], p[1])
+        dz = want - p[2]
+        if abs(dz) < 0.05:
+            return False
+        la = np.asarray(client.camera.look_at, dtype=np.float64)
+        with client.atomic():
+            client.camera.position = tuple(p + [0, 0, dz])
+            client.camera.look_at = tuple(la + [0, 0, dz])
+        return True
+
+    def step(self, client, forward: float = 0.0, turn_deg: float = 0.0, walk: bool = True) -> None:
+        """Move the camera ``forward`` metres along its horizontal view direction and/or turn it."""
+        p = np.asarray(client.camera.position, dtype=np.float64)
+        la = np.asarray(client.camera.look_at, dtype=np.float64)
+        v = la - p
+        if turn_deg:
+            a = np.radians(turn_deg)
+            c, s = np.cos(a), np.sin(a)
+            v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+        h = np.array([v[0], v[1], 0.0])
+        h = h / (np.linalg.norm(h) or 1.0)
+        p = p + h * forward
+        if walk:
+            p[2] = self.eye_at(p[0], p[1])
+        self.apply(client, dict(position=p, look_at=p + v, up=(0, 0, 1)))
+
+
+def minimap(model: DesignModel, cloud_xyz: np.ndarray, cameras: list[np.ndarray], size: int = 220,
+            selected: int | None = None) -> np.ndarray:
+    """Plan view (H, W, 3) uint8: cloud density, bolts (green inside / red outside a cone,
+    white selected) and each client's camera (blue dot with a view tick)."""
+    lo, hi = cloud_xyz[:, :2].min(axis=0) - 1.0, cloud_xyz[:, :2].max(axis=0) + 1.0
+    scale = (size - 1) / float(max(hi - lo))
+    def px(xy):
+        xy = (np.atleast_2d(xy)[:, :2] - lo) * scale
+        return np.clip(xy[:, 0], 0, size - 1).astype(int), np.clip(size - 1 - xy[:, 1], 0, size - 1).astype(int)
+    img = np.full((size, size, 3), 25, np.uint8)
+    x, y = px(cloud_xyz[:: max(1, len(cloud_xyz) // 100_000)])
+    dens = np.zeros((size, size))
+    np.add.at(dens, (y, x), 1.0)
+    g = (np.sqrt(dens / max(dens.max(), 1.0)) * 180).astype(np.uint8)
+    img[..., 0] = np.maximum(img[..., 0], g)
+    img[..., 1] = np.maximum(img[..., 1], g)
+    img[..., 2] = np.maximum(img[..., 2], g)
+
+    def dot(ix, iy, col, r=2):
+        img[max(iy - r, 0):iy + r + 1, max(ix - r, 0):ix + r + 1] = col
+    for b in model.active():
+        bx, by = px(model.to_scene(b.collar))
+        col = (255, 255, 255) if b.id == selected else ((40, 200, 80) if b.inside_cone_set_ids else (230, 40, 40))
+        dot(int(bx[0]), int(by[0]), col, 2)
+    for cam in cameras:
+        pos, look = cam
+        cx, cy = px(pos)
+        d = np.asarray(look[:2]) - np.asarray(pos[:2])
+        d = d / (np.linalg.norm(d) or 1.0)
+        for t in range(1, 9):
+            tx, ty = px(np.asarray(pos[:2]) + d * t / scale)
+            dot(int(tx[0]), int(ty[0]), (80, 160, 255), 0)
+        dot(int(cx[0]), int(cy[0]), (80, 160, 255), 3)
+    return img
