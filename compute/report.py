@@ -200,7 +200,10 @@ def report_html(result, stereonet_png: bytes, histograms_png: bytes | None) -> s
         else:
             items.append(f"Every set has at least one bolt inside its {a.cone_half_angle_deg:g}° cone.")
         if outside:
-            items.append("Bolts outside every set cone: " + ", ".join(f"<b>{b}</b>" for b in sorted(outside)))
+            ids = sorted(outside)
+            more = f" … and {len(ids) - 60} more (highlighted in the bolt table)" if len(ids) > 60 else ""
+            items.append(f"{len(ids)} bolts outside every set cone: "
+                         + ", ".join(f"<b>{b}</b>" for b in ids[:60]) + more)
         uncrossed = [s.id for s in sets or [] if a.per_set_crossing_count.get(str(s.id), 0) == 0]
         if uncrossed and planes:
             items.append("Sets whose planes no bolt crosses: " + ", ".join(f"Set {s}" for s in uncrossed))
