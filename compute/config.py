@@ -20,6 +20,7 @@ def _check(cond: bool, name: str, value, want: str) -> None:
 class ReadConfig:
     max_points: int = 200_000_000  # refuse larger scans rather than run out of memory
     origin_round_m: float = 100.0  # local frame origin = input min rounded down to this
+    min_points: int = 100  # fewer points is an input error
 
     def validate(self):
         _check(self.max_points > 0, "read.max_points", self.max_points, "> 0")
@@ -31,6 +32,7 @@ class OutlierConfig:
     enabled: bool = True
     k: int = 6  # paper: 6 nearest neighbours
     std_ratio: float = 1.0  # paper: 1 sigma
+    grid_m: float = 0.02  # the test runs on centroids of this voxel grid (docs/design.md)
 
     def validate(self):
         _check(1 <= self.k <= 100, "outliers.k", self.k, "1..100")
@@ -90,6 +92,10 @@ class JointSetsConfig:
     paper_planar_points: int = 300_000  # the planar-point count the paper's values refer to
     max_cluster_points: int = 60_000  # subsample for clustering, labels transferred
     merge_angle_deg: float = 10.0  # merge clusters whose axial means are closer than this
+    min_cluster_floor: int = 50  # lower bound of the scaled min_cluster_size
+    cluster_selection: str = "eom"  # HDBSCAN cluster selection: eom | leaf
+    assign_angle_deg: float = 15.0  # planar points join the nearest set mean within this
+    refine_iterations: int = 2  # re-estimate means from the assigned points this often
 
     def validate(self):
         _check(0 <= self.planarity_min < 1, "joint_sets.planarity_min", self.planarity_min, "0..1")
@@ -103,6 +109,14 @@ class JointPlanesConfig:
     link_radius_m: float | None = None  # None: support radius
     max_angle_deg: float = 20.0  # a point joins a plane only within this of the set mean
     outline: str = "concave"  # concave | convex
+    paper_spacing_m: float = 0.012  # spacing the paper's min_points refers to (scaled by area)
+    max_rms_m: float = 0.03  # largest rms residual of a plane fit
+    merge_angle_deg: float = 5.0  # coplanar fragments: normals within this ...
+    merge_dist_m: float = 0.05  # ... each centroid within this of the other's plane ...
+    merge_gap_m: float = 0.15  # ... and point sets closer than this are one plane
+    outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
+    min_area_m2: float = 0.0  # drop planes with a smaller outline area
+    refine_sets: bool = True  # set statistics from the points of its planes only
 
     def validate(self):
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
@@ -119,20 +133,6 @@ class BoltsConfig:
     threshold: float = 0.5  # paper: p > 0.5
     weights: str | None = None  # None: the committed weights in compute/bolts/weights/
     roof_normal_scale_m: float = 0.75  # scale of the excavation-surface normal estimate
-
-    def validate(self):
-        _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
-        _check(50 <= self.curvature_percentile < 100, "bolts.curvature_percentile",
-               self.curvature_percentile, "50..100")
-        _check(0.02 <= self.roi_radius_m <= 1, "bolts.roi_radius_m", self.roi_radius_m, "0.02..1 m")
-        _check(0 < self.threshold < 1, "bolts.threshold", self.threshold, "0..1")
-
-
-@dataclass
-class AssessmentConfig:
-    enabled: bool = True
-    cone_half_angle_deg: float = 15.0  # paper
-    bolt_length_m: float = 2.4
     candidate_link_m: float = 0.05  # link radius of candidate components (processed cloud)
     roi_spacing_m: float = 0.1  # ROI centres cover each component at most this far apart
     roi_feature_radius_m: float = 0.025  # covariance radius for ROI points (full resolution)
@@ -142,6 +142,25 @@ class AssessmentConfig:
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
     label_reach_m: float = 0.02  # processed point -> nearest ROI point label within this
+
+    def validate(self):
+        _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
+        _check(50 <= self.curvature_percentile < 100, "bolts.curvature_percentile",
+               self.curvature_percentile, "50..100")
+        _check(0.02 <= self.roi_radius_m <= 1, "bolts.roi_radius_m", self.roi_radius_m, "0.02..1 m")
+        _check(0 < self.threshold < 1, "bolts.threshold", self.threshold, "0..1")
+        _check(0 < self.roi_spacing_m <= self.roi_radius_m, "bolts.roi_spacing_m", self.roi_spacing_m,
+               "0..roi_radius_m")
+        _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
+               self.roi_feature_radius_m, "0.005..0.2 m")
+        _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
+
+
+@dataclass
+class AssessmentConfig:
+    enabled: bool = True
+    cone_half_angle_deg: float = 15.0  # paper
+    bolt_length_m: float = 2.4
     persistence_margin_m: float = 0.0
 
     def validate(self):
@@ -149,11 +168,6 @@ class AssessmentConfig:
                self.cone_half_angle_deg, "0..90")
         _check(0 < self.bolt_length_m <= 20, "assessment.bolt_length_m", self.bolt_length_m, "0..20 m")
         _check(self.persistence_margin_m >= 0, "assessment.persistence_margin_m",
-        _check(0 < self.roi_spacing_m <= self.roi_radius_m, "bolts.roi_spacing_m", self.roi_spacing_m,
-               "0..roi_radius_m")
-        _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
-               self.roi_feature_radius_m, "0.005..0.2 m")
-        _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
                self.persistence_margin_m, ">= 0")
 
 
