@@ -10,6 +10,13 @@ APT_PKGS := libusb-1.0-0 chromium
 
 setup: sysdeps $(STAMP)
 
+# The viewer's WebXR page: three.js (and iwer, for its tests) pinned by viewer/xr/package-lock.json.
+XR_STAMP := viewer/xr/node_modules/.installed
+setup: $(XR_STAMP)
+$(XR_STAMP): viewer/xr/package.json viewer/xr/package-lock.json
+	@if command -v npm >/dev/null 2>&1; then cd viewer/xr && npm ci --no-audit --no-fund --silent && touch node_modules/.installed; \
+	else echo "npm not found: the viewer's XR page (rocksupport view --xr-port) will be unavailable" >&2; fi
+
 # System packages: open3d needs libusb; browser tests drive Debian's chromium.
 sysdeps:
 	@missing=""; for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
