@@ -108,19 +108,23 @@ def _scan(stage: Usd.Stage, result: Result, offset: np.ndarray) -> None:
         pts.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(pc.normals, dtype=np.float32).reshape(n, 3)))
 
 
-def _material(stage: Usd.Stage, set_id: int) -> UsdShade.Material:
-    path = schema.material_path(set_id)
+def preview_material(stage: Usd.Stage, path: str, rgb) -> UsdShade.Material:
+    """The Material at ``path`` (made once) with a UsdPreviewSurface of colour ``rgb``."""
     mat = UsdShade.Material.Get(stage, path)
     if mat:
         return mat
     mat = UsdShade.Material.Define(stage, path)
     shader = UsdShade.Shader.Define(stage, path + "/PreviewSurface")
     shader.CreateIdAttr("UsdPreviewSurface")
-    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*set_colour(set_id)))
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*rgb))
     shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.8)
     shader.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
     return mat
+
+
+def _material(stage: Usd.Stage, set_id: int) -> UsdShade.Material:
+    return preview_material(stage, schema.material_path(set_id), set_colour(set_id))
 
 
 def _sets_and_planes(stage: Usd.Stage, result: Result, offset: np.ndarray) -> dict[int, str]:
