@@ -1,0 +1,97 @@
+"""Run ``rocksupport serve`` in a subprocess (tests, the demo, the benchmark).
+
+``ServerProcess(data_dir, ...)`` starts the server on port 0, waits until its port file
+appears and health says SERVING, and stops it with SIGTERM (SIGKILL on request or when it
+does not exit in time). Children of the server (its workers) are listed for checks.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+class ServerProcess:
+    def __init__(self, data_dir: str | Path, *args: str, host: str = "127.0.0.1", jobs: int = 1,
+                 env: dict | None = None, log: str | Path | None = None, start_timeout_s: float = 180.0):
+        self.data_dir = Path(data_dir)
+        self.host, self.jobs, self.args = host, jobs, list(args)
+        self.env = {**os.environ, **(env or {})}
+        self.log_path = Path(log) if log else self.data_dir.parent / f"{self.data_dir.name}.server.log"
+        self.start_timeout_s = start_timeout_s
+        self.proc: subprocess.Popen | None = None
+        self.port: int | None = None
+
+    @property
+    def target(self) -> str:
+        return f"127.0.0.1:{self.port}"
+
+    def start(self) -> "ServerProcess":
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        port_file = self.data_dir.parent / f".{self.data_dir.name}.port"
+        port_file.unlink(missing_ok=True)
+        cmd = [sys.executable, "-m", "compute.cli", "serve", "--host", self.host, "--port", "0",
+               "--data-dir", str(self.data_dir), "--jobs", str(self.jobs), "--port-file", str(port_file),
+               *self.args]
+        self._log = open(self.log_path, "ab")
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=self.env,
+                                     stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + self.start_timeout_s
+        while not port_file.exists():
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited with code {self.proc.returncode}:\n{self.log_tail()}")
+            if time.monotonic() > deadline:
+                self.kill()
+                raise TimeoutError(f"server did not start in {self.start_timeout_s:.0f} s:\n{self.log_tail()}")
+            time.sleep(0.1)
+        self.port = int(port_file.read_text())
+        return self
+
+    def client(self, **kw):
+        from compute.service.client import Client
+
+        return Client(self.target, **kw)
+
+    def children(self) -> list[int]:
+        import psutil
+
+        try:
+            return [p.pid for p in psutil.Process(self.proc.pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            return []
+
+    def stop(self, timeout: float = 30.0) -> int:
+        """SIGTERM and wait -> exit code (SIGKILL if it does not exit within ``timeout``)."""
+        if self.proc is None or self.proc.poll() is not None:
+            return self.proc.returncode if self.proc else 0
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise
+        finally:
+            self._log.close()
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+
+    def log_tail(self, n: int = 4000) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")[-n:]
+        except OSError:
+            return ""
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        try:
+            self.stop()
+        finally:
+            self.kill()

@@ -1,0 +1,161 @@
+"""Worker processes that run pipeline jobs for the server (CPU bound, off the server's GIL).
+
+Each worker is a ``spawn`` child started before the gRPC server. It takes one task at a
+time from its own queue, runs ``compute.pipeline.run_pipeline`` into a temporary job folder
+and renames that folder into place only on success, so a cancelled, failed or killed job
+never leaves half-written artefacts. Progress goes back on a shared event queue; cancel is
+a shared integer: the worker's ``cancel()`` is true while it holds the running job's key.
+A worker dies with its server (PR_SET_PDEATHSIG, plus a watchdog on the parent pid).
+"""
+from __future__ import annotations
+
+import ctypes
+import gc
+import hashlib
+import importlib
+import importlib.util
+import os
+import shutil
+import signal
+import threading
+import time
+import traceback
+from pathlib import Path
+
+PROGRESS_INTERVAL_S = 0.1  # at most ~10 progress events a second per job (plus stage edges)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def _preload() -> None:
+    """Import the pipeline and the stage modules that exist, so a job starts warm."""
+    from compute import pipeline
+
+    for _, target, _ in pipeline.STAGES:
+        mod = target.split(":")[0]
+        try:
+            if importlib.util.find_spec(mod) is not None:
+                importlib.import_module(mod)
+        except Exception:  # a stage being written may not import yet; the job will say so
+            pass
+
+
+def planned_stages(cfg, writes: bool = True) -> list[str]:
+    """Names of the stages run_pipeline will run for ``cfg`` (same skip rules)."""
+    from compute.pipeline import STAGES
+
+    out = []
+    for name, _, cfg_name in STAGES:
+        sub = getattr(cfg, cfg_name, None)
+        if sub is not None and getattr(sub, "enabled", True) is False:
+            continue
+        if not writes and name in ("write", "reports", "usd"):
+            continue
+        out.append(name)
+    return out
+
+
+def manifest(folder: Path) -> list[dict]:
+    """Every file under ``folder`` (relative posix names) with size and sha256."""
+    out = []
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            h = hashlib.sha256()
+            with open(p, "rb") as f:
+                while block := f.read(1 << 20):
+                    h.update(block)
+            out.append({"name": p.relative_to(folder).as_posix(), "size_bytes": p.stat().st_size,
+                        "sha256": h.hexdigest()})
+    return out
+
+
+class _Progress:
+    """The pipeline's progress callback: throttled events with stage index and timings."""
+
+    def __init__(self, key: int, events, stages: list[str]):
+        self.key, self.events, self.stages = key, events, stages
+        self.timings: dict[str, float] = {}
+        self.stage, self.t_stage, self.last = None, 0.0, 0.0
+
+    def __call__(self, stage: str, fraction: float, message: str = "") -> None:
+        now = time.perf_counter()
+        edge = stage != self.stage or fraction <= 0.0 or fraction >= 1.0
+        if stage != self.stage:
+            if self.stage is not None and self.stage not in self.timings:
+                self.timings[self.stage] = round(now - self.t_stage, 4)
+            self.stage, self.t_stage = stage, now
+        if fraction >= 1.0 and message == "done":
+            self.timings[stage] = round(now - self.t_stage, 4)
+        if not edge and now - self.last < PROGRESS_INTERVAL_S:
+            return
+        self.last = now
+        idx = self.stages.index(stage) if stage in self.stages else -1
+        self.events.put(("progress", self.key, {
+            "stage": stage, "stage_index": idx, "stage_count": len(self.stages),
+            "fraction": float(min(max(fraction, 0.0), 1.0)), "message": str(message)[:500],
+            "timings": dict(self.timings)}))
+
+
+def run_task(task: dict, events, cancel_value) -> None:
+    """Run one job; always ends with exactly one terminal event on ``events``."""
+    from compute.errors import Cancelled, InputError
+    from compute.pipeline import config_from_dict, run_pipeline
+
+    key = task["key"]
+    work, final = Path(task["work_dir"]), Path(task["final_dir"])
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    prog = None
+    try:
+        cfg = config_from_dict(task["options"])
+        prog = _Progress(key, events, planned_stages(cfg))
+        events.put(("started", key, {"pid": os.getpid(), "stage_count": len(prog.stages)}))
+        result, _ = run_pipeline(task["scan_path"], work, cfg, prog, lambda: cancel_value.value == key)
+        if cancel_value.value == key:
+            raise Cancelled("job cancelled")
+        files = manifest(work)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(work, final)
+        events.put(("done", key, {"timings": dict(result.timings_s), "artifacts": files}))
+    except Cancelled:
+        events.put(("cancelled", key, {"timings": dict(prog.timings) if prog else {}}))
+    except InputError as e:
+        events.put(("failed", key, {"error": str(e), "timings": dict(prog.timings) if prog else {}}))
+    except Exception as e:  # a bug or a missing stage: one clear line to the client, trace in the log
+        stage = prog.stage if prog else "setup"
+        traceback.print_exc()
+        events.put(("failed", key, {"error": f"stage {stage!r} failed: {type(e).__name__}: {e}",
+                                    "timings": dict(prog.timings) if prog else {}}))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+        gc.collect()
+
+
+def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int) -> None:
+    """Entry point of a worker process (multiprocessing spawn target)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server decides when workers stop
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent(parent_pid)
+    _preload()
+    events.put(("ready", slot, {"pid": os.getpid()}))
+    while True:
+        task = tasks.get()
+        if task is None:
+            return
+        run_task(task, events, cancel_value)
+        events.put(("idle", slot, {}))
