@@ -33,6 +33,8 @@ class Surface:
         self.rock = self.bolt_id < 0  # snapping and normals ignore bolt points
         self.tree = cKDTree(self.xyz[self.rock] if self.rock.sum() >= 10 else self.xyz)
         self.tree_xyz = self.tree.data
+        sample = self.tree_xyz[:: max(1, len(self.tree_xyz) // 2000)]
+        self.spacing = float(np.median(self.tree.query(sample, k=2)[0][:, 1]))  # point spacing, m
         self.lo, self.hi = self.xyz.min(axis=0), self.xyz.max(axis=0)
         self.centre = 0.5 * (self.lo + self.hi)
         self.drive_dir = self._drive_direction()
@@ -119,14 +121,16 @@ class Surface:
         return {"set_id": int(self.set_id[i]), "plane_id": int(self.plane_id[i]),
                 "bolt_id": int(self.bolt_id[i]), "distance_m": float(d)}
 
-    def pick(self, origin, direction, tol: float = 0.05, max_range: float = 200.0,
+    def pick(self, origin, direction, tol: float | None = None, max_range: float = 200.0,
              angular_tol_rad: float = 0.004) -> np.ndarray | None:
         """First cloud point hit by a ray (scene frame), or None.
 
         The ray is marched in steps of the hit tolerance, which grows with range
         (``tol + range * angular_tol_rad``, about a pixel at 60 deg FOV); each step asks
-        the KD-tree for a point within the tolerance.
+        the KD-tree for a point within the tolerance (default: 5 cm, or twice the point
+        spacing on sparser clouds).
         """
+        tol = max(0.05, 2.0 * self.spacing) if tol is None else tol
         o = np.asarray(origin, dtype=np.float64)
         d = unit(np.asarray(direction, dtype=np.float64))
         # clip the ray to the cloud's bounding box (grown by the tolerance)

@@ -1,0 +1,200 @@
+"""The viewer's logic without a browser: what-if edits against the real assessment,
+undo/redo, LOD and float32 precision at mine-grid offsets, rock picking, proposals."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from compute.assessment import assess
+from compute.errors import InputError
+from compute.orientation import axial_angle_deg, unit
+from viewer.design import DesignModel
+from viewer.lod import lod_indices
+from viewer.sample import OFFSET, sample_result
+
+
+@pytest.fixture(scope="module")
+def result():
+    return sample_result(n_points=20_000, seed=3)
+
+
+@pytest.fixture()
+def model(result):
+    return DesignModel(result)
+
+
+def loc(model, p):
+    """Sample-drive coordinates (floor at z=0, x across, y along) -> the model's scene frame."""
+    return np.asarray(p, dtype=np.float64) + OFFSET - model.origin
+
+
+def _fresh(model):
+    """The assessment function run afresh on the model's active layout."""
+    return assess(model.sets, model.planes, model.active(), model.config)
+
+
+def test_initial_assessment_matches_assess(model):
+    out = _fresh(model)
+    assert model.assessment.unsupported_set_ids == out.assessment.unsupported_set_ids == [2]
+    for b in model.layout:
+        assert b.crossed_plane_ids == out.per_bolt[b.id].crossed_plane_ids
+        assert b.inside_cone_set_ids == out.per_bolt[b.id].inside_cone_set_ids
+
+
+def test_move_keeps_collar_on_rock_and_changes_crossings(model):
+    b = model.bolt(2)  # back bolt at y = 7.5, under no bedding plane
+    assert b.crossed_plane_ids == []
+    target = model.to_scene(b.collar) + [0.0, -5.5, 0.3]  # off the rock, under plane 0
+    moved = model.move_bolt(2, target)
+    c = model.to_scene(moved.collar)
+    d, _ = model.surface.tree.query(c)
+    assert d < 0.02  # snapped onto the rock surface
+    assert abs(c[1] - target[1]) < 0.1
+    assert moved.axis == pytest.approx(b.axis)
+    assert np.allclose(np.asarray(moved.collar) - np.asarray(moved.axis) * moved.exposed_length_m, moved.head)
+    assert moved.crossed_plane_ids == _fresh(model).per_bolt[2].crossed_plane_ids == [0]
+    unsnapped = model.move_bolt(2, target, snap=False)
+    assert np.allclose(model.to_scene(unsnapped.collar), target)
+
+
+def test_rotation_changes_cone_status(model):
+    assert model.bolt(1).inside_cone_set_ids == [0]
+    tilt = unit([0.0, np.sin(np.radians(40)), np.cos(np.radians(40))])
+    from viewer.geometry import quat_from_z
+    model.begin_gesture()
+    b = model.pose_bolt(1, model.to_scene(model.bolt(1).collar), quat_from_z(tilt)[0])
+    assert axial_angle_deg(b.axis, tilt) < 1e-6
+    expect = _fresh(model)
+    assert b.inside_cone_set_ids == expect.per_bolt[1].inside_cone_set_ids == []
+    assert 1 in model.assessment.bolts_outside_all_cones
+    assert model.undo() and model.bolt(1).inside_cone_set_ids == [0]
+
+
+def test_add_remove_undo_redo(model):
+    assert model.counts().unsupported_set_ids == [2]
+    west = loc(model, [-2.5, 4.0, 1.5])  # on the west wall
+    nb = model.add_bolt(west, "pole", set_id=2, length_m=3.0)
+    assert nb.status == "proposed" and nb.length_m == 3.0
+    assert axial_angle_deg(nb.axis, model.sets[2].normal) < 1e-6
+    assert np.dot(nb.axis, model.surface.inward(model.to_scene(nb.collar))) < 0  # into the rock
+    assert model.counts().unsupported_set_ids == _fresh(model).assessment.unsupported_set_ids == []
+    model.remove_bolt(5)  # the only bolt in set 1's cone
+    assert model.bolt(5).status == "removed"
+    assert model.counts().unsupported_set_ids == [1]
+    assert model.counts().bolts == 6
+    assert model.undo() and model.counts().unsupported_set_ids == []
+    assert model.undo() and model.counts().unsupported_set_ids == [2]
+    assert model.redo() and model.counts().unsupported_set_ids == []
+    nn = model.add_bolt(west, "normal")
+    assert axial_angle_deg(nn.axis, [1.0, 0, 0]) < 5  # the wall's normal
+    tp = model.add_bolt(loc(model, [0.0, 3.0, 5.0]), "trend_plunge", trend_deg=90.0, plunge_deg=-80.0)
+    # typed upward (plunge -80 towards 090): reported by its downward sense, 270/80
+    assert tp.trend_deg == pytest.approx(270.0) and tp.plunge_deg == pytest.approx(80.0)
+    assert tp.axis[2] > 0.9
+    assert model.counts("asBuilt").unsupported_set_ids == [2]  # as-built untouched
+
+
+def test_bad_edits_are_clear_errors(model):
+    with pytest.raises(InputError, match="unknown set"):
+        model.add_bolt([0, 3, 5], "pole", set_id=99)
+    with pytest.raises(InputError, match="trend/plunge"):
+        model.add_bolt([0, 3, 5], "trend_plunge", trend_deg=10.0, plunge_deg=120.0)
+    with pytest.raises(InputError, match="length"):
+        model.set_length(0, 0.05)
+    with pytest.raises(KeyError):
+        model.move_bolt(999, [0, 0, 0])
+    assert not model.can_undo
+
+
+def test_lod_cap_and_float32_precision(result):
+    xyz = result.points.xyz
+    idx, voxel = lod_indices(xyz, 5_000)
+    assert 2_500 < len(idx) <= 5_000 and voxel > 0
+    model = DesignModel(result)
+    local = (xyz - model.origin).astype(np.float32)
+    err = np.abs(local.astype(np.float64) + model.origin - xyz).max()
+    assert err < 1e-5  # float32 about the scene origin: < 0.01 mm
+    half = np.abs(xyz.astype(np.float16).astype(np.float64) - xyz).max()
+    assert half > 0.1  # what viser's float16 default would do at these coordinates
+    assert np.abs(model.origin - OFFSET).max() < 20
+
+
+def test_pick_ray_hits_first_surface_point(model):
+    s = model.surface
+    o = loc(model, [0.0, 6.0, 1.7])
+    hit = s.pick(o, [0.0, 0.0, 1.0])
+    assert hit is not None and abs(hit[2] - loc(model, [0, 0, 5.0])[2]) < 0.06  # the crown of the back
+    side = s.pick(o, [1.0, 0.0, 0.0])
+    assert abs(side[0] - loc(model, [2.5, 0, 0])[0]) < 0.06  # the east wall
+    assert s.pick(o + [0, 0, 40], [0.0, 0.0, 1.0]) is None  # pointing away from the drive
+    ori = s.orientation(side)
+    assert ori["dip_deg"] == pytest.approx(90, abs=6) and ori["dip_direction_deg"] == pytest.approx(270, abs=6)
+
+
+def test_proposal_csv_round_trip(model, tmp_path):
+    from viewer import proposal
+
+    model.move_bolt(2, model.to_scene(model.bolt(2).collar) + [0, -5.5, 0])
+    model.add_bolt(loc(model, [-2.5, 4.0, 1.5]), "pole", set_id=2)
+    model.remove_bolt(5)
+    written = proposal.save(model, tmp_path / "p.usda", base_stage=None)
+    assert written == [tmp_path / "p.csv"]
+    fresh = DesignModel(model.result)
+    fresh.set_layout(proposal.load(fresh, tmp_path / "p.csv"))
+    a, b = model.assessment, fresh.assessment
+    assert a.unsupported_set_ids == b.unsupported_set_ids
+    assert a.bolts_outside_all_cones == b.bolts_outside_all_cones
+    assert [(c.bolt_id, c.plane_id) for c in a.crossings] == [(c.bolt_id, c.plane_id) for c in b.crossings]
+    assert fresh.bolt(5).status == "removed"
+    (tmp_path / "bad.csv").write_text("id,status\n1,asBuilt\n")
+    with pytest.raises(InputError, match="not a proposal"):
+        proposal.load(fresh, tmp_path / "bad.csv")
+
+
+def test_usd_proposal_round_trip(result, tmp_path):
+    usd = pytest.importorskip("usd_export")
+    from viewer import proposal
+    from viewer.loader import load_result
+
+    usd.write_stage(result, tmp_path / "scene.usdc")
+    base = load_result(tmp_path)  # through read_stage
+    assert len(base.points) == len(result.points)
+    model = DesignModel(base)
+    model.move_bolt(1, model.to_scene(model.bolt(1).collar) + [0, 3.0, 0])
+    model.add_bolt(loc(model, [-2.5, 4.0, 1.5]), "pole", set_id=2)
+    model.remove_bolt(5)
+    written = proposal.save(model, tmp_path / "proposal.usda", tmp_path / "scene.usdc")
+    assert (tmp_path / "proposal.usda") in written and (tmp_path / "proposal.csv").is_file()
+    again = DesignModel(load_result(tmp_path))
+    again.set_layout(proposal.load(again, tmp_path / "proposal.usda"))
+    assert again.assessment.unsupported_set_ids == model.assessment.unsupported_set_ids
+    assert again.assessment.bolts_outside_all_cones == model.assessment.bolts_outside_all_cones
+    assert sorted((c.bolt_id, c.plane_id) for c in again.assessment.crossings) == \
+        sorted((c.bolt_id, c.plane_id) for c in model.assessment.crossings)
+    assert np.allclose(again.bolt(1).collar, model.bolt(1).collar, atol=1e-6)
+
+
+def test_cli_errors(tmp_path):
+    from viewer import cli
+
+    p = argparse.ArgumentParser()
+    cli.configure(p)
+    with pytest.raises(InputError, match="no such"):
+        cli.build(p.parse_args([str(tmp_path / "missing")]))
+    with pytest.raises(InputError, match="no scene.usdc and no results.json"):
+        cli.build(p.parse_args([str(tmp_path)]))
+    with pytest.raises(InputError, match="go together"):
+        cli.build(p.parse_args(["--server", "127.0.0.1:1"]))
+    with pytest.raises(InputError, match="max-points"):
+        cli.build(p.parse_args([str(tmp_path), "--max-points", "0"]))
+
+
+def test_result_folder_loads(result, tmp_path):
+    from viewer.loader import load_result
+
+    result.save(tmp_path / "results.json")
+    result.points.save(tmp_path / "points.ply")
+    r = load_result(tmp_path)
+    assert len(r.points) == len(result.points) and len(r.bolts) == len(result.bolts)
