@@ -92,7 +92,7 @@ def _pcd(head: bytes, size: int, name: str) -> None:
 
 def _xyz(head: bytes, size: int, name: str) -> None:
     if b"\0" in head:
-        raise InputError(f"{name}: not a text point file (binary data)")
+        raise InputError(f"{name}: not an x y z text file (binary data)")
     lines = head.decode("utf-8", "replace").splitlines()
     for line in lines[:-1] if len(head) == 65536 else lines:
         w = line.replace(",", " ").split()
