@@ -80,7 +80,8 @@ def test_layout_and_metadata(scene, result):
         assert all(o.GetPrecision() == UsdGeom.XformOp.PrecisionDouble for o in ops)
         assert prim.GetAttribute("rocksupport:insideCone").Get() == bool(b.inside_cone_set_ids)
         targets = prim.GetRelationship("rocksupport:crossedPlanes").GetTargets()
-        assert [stage.GetPrimAtPath(t).GetAttribute("rocksupport:planeId").Get() for t in targets] == b.crossed_plane_ids
+        crossed = [stage.GetPrimAtPath(t).GetAttribute("rocksupport:planeId").Get() for t in targets]
+        assert crossed == b.crossed_plane_ids
     assert stage.GetPrimAtPath("/World/Assessment").GetAttribute("rocksupport:coneHalfAngleDeg").Get() \
         == result.assessment.cone_half_angle_deg
 

@@ -2,7 +2,7 @@
 mapping its fields to typed ``rocksupport:*`` attributes (type, units). The writer, the
 reader and the proposal writer all go through these tables, so the layout lives here once.
 
-Layout (local frame = input frame minus ``rocksupport:frameOffset``; see docs/usd.md)::
+Layout (local frame = input frame minus ``rocksupport:frameOffset``; see usd_export/README.md)::
 
     /World                      Xform, rocksupport:frameOffset (double3), rocksupport:input:*
       /Scan                     Points: float3 points, constant widths, indexed displayColor,

@@ -258,12 +258,23 @@ def write_georef(scene_path: str | os.PathLike, path: str | os.PathLike, offset)
     """A small .usda whose /World references ``scene_path`` under a double-precision
     translate by ``offset`` (m), so tools see mine coordinates."""
     path = Path(path)
-    stage = Usd.Stage.CreateInMemory("georef.usda")
     off = np.asarray(offset, dtype=np.float64).reshape(3)
-    init_layer_metadata(stage, np.zeros(3), {"georeferenced": True, "inputFrameOffset": Gf.Vec3d(*off.tolist())})
-    world = UsdGeom.Xform.Define(stage, schema.WORLD)
-    stage.SetDefaultPrim(world.GetPrim())
     rel = os.path.relpath(Path(scene_path).resolve(), path.resolve().parent)
-    world.GetPrim().GetReferences().AddReference("./" + rel if not rel.startswith(".") else rel)
-    world.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*off.tolist()))
-    save_layer_atomic(stage.GetRootLayer(), path)
+    rel = rel if rel.startswith(".") else "./" + rel
+    tmp = temp_sibling(path)  # authored in place so the relative reference resolves
+    try:
+        stage = Usd.Stage.CreateNew(str(tmp))
+        init_layer_metadata(stage, np.zeros(3), {"georeferenced": True, "inputFrameOffset": Gf.Vec3d(*off.tolist())})
+        world = UsdGeom.Xform.Define(stage, schema.WORLD)
+        stage.SetDefaultPrim(world.GetPrim())
+        world.GetPrim().GetReferences().AddReference(rel)
+        world.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*off.tolist()))
+        stage.GetRootLayer().Save()
+        del stage
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    reloaded = Sdf.Layer.Find(str(path))
+    if reloaded is not None:
+        reloaded.Reload(force=True)

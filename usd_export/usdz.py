@@ -71,7 +71,8 @@ def _scan(stage: Usd.Stage, result: Result, offset: np.ndarray, max_points: int)
     binding = UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim())
     for s in np.unique(set_id):
         name = f"Set_{int(s):02d}" if s >= 0 else "NoSet"
-        subset = binding.CreateMaterialBindSubset(name, Vt.IntArray.FromNumpy(np.flatnonzero(set_id == s).astype(np.int32)))
+        faces = Vt.IntArray.FromNumpy(np.flatnonzero(set_id == s).astype(np.int32))
+        subset = binding.CreateMaterialBindSubset(name, faces)
         UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(
             preview_material(stage, f"{LOOKS}/{name}Material", set_colour(int(s))))
     binding.SetMaterialBindSubsetsFamilyType(UsdGeom.Tokens.partition)
