@@ -88,10 +88,12 @@ def quat_from_z(d: np.ndarray) -> tuple[float, float, float, float]:
     The antiparallel case (d = -Z) uses the half turn about +X."""
     d = unit(np.asarray(d, dtype=np.float64))
     c = float(d[2])  # cos of the angle between +Z and d
-    if c < -1.0 + 1e-12:
+    s2 = float(d[0] ** 2 + d[1] ** 2)
+    if c < 0.0 and s2 == 0.0:
         return (0.0, 1.0, 0.0, 0.0)
+    one_plus_c = 1.0 + c if c >= 0.0 else s2 / (1.0 - c)  # no cancellation near -Z
     # q = (1 + z.d, z x d) normalised; z x d = (-dy, dx, 0)
-    q = np.array([1.0 + c, -d[1], d[0], 0.0])
+    q = np.array([one_plus_c, -d[1], d[0], 0.0])
     q /= np.linalg.norm(q)
     return tuple(float(x) for x in q)
 
@@ -148,13 +150,14 @@ def triangulate_polygon(outline: np.ndarray, normal: np.ndarray) -> np.ndarray:
     area2 = np.sum(p2[:, 0] * np.roll(p2[:, 1], -1) - np.roll(p2[:, 0], -1) * p2[:, 1])
     idx = list(range(v)) if area2 > 0 else list(range(v))[::-1]
     tris: list[tuple[int, int, int]] = []
-    guard = 0
-    while len(idx) > 3 and guard < 4 * v * v:
-        for i in range(len(idx)):
-            guard += 1
+    start = 0
+    while len(idx) > 3:
+        for k in range(len(idx)):
+            i = (start + k) % len(idx)
             if _is_ear(p2, idx, i):
                 tris.append((idx[i - 1], idx[i], idx[(i + 1) % len(idx)]))
                 idx.pop(i)
+                start = max(i - 1, 0)  # the next ear is usually a neighbour
                 break
         else:  # no ear found: not a simple polygon
             return np.array([(0, k, k + 1) for k in range(1, v - 1)], dtype=np.int32)
