@@ -187,6 +187,23 @@ def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return c, ori.upward(v[:, 0]), float(np.sqrt(max(w[0], 0.0)))
 
 
+def bow(uv: np.ndarray, h: np.ndarray) -> float:
+    """Bow (m) of a patch: sagitta of its best-fit quadric over its extent.
+
+    uv (M, 2) in-plane coordinates, h (M,) offsets from the fitted plane. A flat, rough
+    joint face has a small bow at any size; a curved smooth surface (shotcrete over the
+    arched back) bows by ~w^2 / 2R over a half-width w.
+    """
+    if len(uv) < 12:
+        return 0.0
+    u, v = uv[:, 0], uv[:, 1]
+    A = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1)
+    coef, *_ = np.linalg.lstsq(A, h, rcond=None)
+    k = np.linalg.eigvalsh(np.array([[2 * coef[0], coef[1]], [coef[1], 2 * coef[2]]]))
+    w = 0.5 * float(np.ptp(uv, axis=0).max())
+    return float(np.abs(k).max() * w * w / 2.0)
+
+
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = ori.unit(np.cross(n, a))
@@ -328,6 +345,8 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         e1, e2 = _basis(f.normal)
         d = p[f.idx] - f.centroid
         uv = np.stack([d @ e1, d @ e2], axis=1)
+        if bow(uv, d @ f.normal) > cfg.max_bow_m:
+            continue
         poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing)
         if area < cfg.min_area_m2 or len(poly) < 3:
             continue
@@ -366,10 +385,17 @@ def planes_stage(ctx, cfg) -> None:
     new_set_id = np.full(len(xyz), -1, dtype=np.int32)
     sets, planes = [], []
     nsets = len(ctx.result.sets)
+    # plane members: the set's planar points plus the other flat points (curvature below
+    # grow_curvature; planarity is low on voxel-aliased flat patches) whose normals are
+    # nearest that set mean within grow_angle_deg
+    grow = np.flatnonzero((ctx.curvature < cfg.grow_curvature) & (ctx.set_id < 0))
+    means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
+    grown = ctx.set_id.copy()
+    grown[grow] = _assign(ctx.normals[grow], means, cfg.grow_angle_deg)
     for s in ctx.result.sets:
         ctx.check_cancel()
         ctx.progress("joint_planes", 0.05 + 0.9 * s.id / max(nsets, 1), f"planes of set {s.id}")
-        members = np.flatnonzero(ctx.set_id == s.id)
+        members = np.flatnonzero(grown == s.id)
         fits = set_planes(xyz[members], np.array(s.normal), cfg, link_r, min_pts, ps)
         if not fits:
             continue

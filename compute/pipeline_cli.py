@@ -47,12 +47,15 @@ def build_config(args):
         if not isinstance(opts, dict):
             raise InputError(f"--config {args.config}: expected a JSON object {{stage: {{option: value}}}}")
     cfg = config_from_dict(opts)
-    cfg.validate()
     notes = []
     if args.no_bolts:
         cfg.bolts.enabled = cfg.assessment.enabled = False
     if args.no_floor:
         cfg.floor.enabled = False
+    for _, _, cfg_name in STAGES:  # validate the stages that will run
+        sub = getattr(cfg, cfg_name)
+        if getattr(sub, "enabled", True) and hasattr(sub, "validate"):
+            sub.validate()
     for name, target, cfg_name in STAGES:
         sub = getattr(cfg, cfg_name)
         if name in OPTIONAL and getattr(sub, "enabled", True) and not available(target):

@@ -1,0 +1,159 @@
+"""Joint sets and planes on synthetic facets: sub-vertical sets, bedding, shotcrete."""
+import numpy as np
+import pytest
+
+from compute import orientation as ori
+from compute.config import JointPlanesConfig, JointSetsConfig
+from compute.joints import (axial_embedding, cluster_poles, outline_2d, scaled_cluster_params,
+                            set_spacing)
+
+PAPER = [(68, 114), (75, 235), (70, 315), (62, 276), (35, 112), (66, 58)]
+
+
+def facets(orients, n_per_set=3, size=1.4, step=0.01, noise=0.002, seed=0, kappa=None,
+           offset=(402310.0, 7005120.0, -1240.0)):
+    """Square planar facets (size m, jittered grid ``step``, gaussian ``noise`` m) per
+    (dip, dd); normals scattered with Fisher-like ``kappa`` when given.
+    -> (xyz, set id, face id, sampled set means (K, 3))."""
+    rng = np.random.default_rng(seed)
+    pts, sets, faces, means = [], [], [], []
+    for s, (dip, dd) in enumerate(orients):
+        fn = []
+        for j in range(n_per_set):
+            n = ori.dip_dd_to_normal(dip, dd)
+            if kappa:
+                n = ori.unit(n + rng.normal(0, 1 / np.sqrt(kappa), 3))
+            fn.append(n)
+            e1 = ori.unit(np.cross(n, [0.3, 0.5, 0.8]))
+            e2 = np.cross(n, e1)
+            g = np.arange(-size / 2, size / 2, step)
+            u, v = (a.ravel() + rng.uniform(-step / 2, step / 2, a.size) for a in np.meshgrid(g, g))
+            c = np.array([s * 3.0, j * 3.0, 0.0])
+            pts.append(c + u[:, None] * e1 + v[:, None] * e2 + rng.normal(0, noise, u.size)[:, None] * n)
+            sets.append(np.full(u.size, s))
+            faces.append(np.full(u.size, s * n_per_set + j))
+        means.append(ori.orientation_tensor_mean(np.array(fn)))
+    return (np.concatenate(pts) + np.asarray(offset), np.concatenate(sets), np.concatenate(faces),
+            np.array(means))
+
+
+def _fisher(mean, kappa, n, rng):
+    """n axial samples about ``mean`` with Fisher concentration kappa, random sense."""
+    w = 1 + np.log(rng.uniform(np.exp(-2 * kappa), 1, n)) / kappa
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(np.clip(1 - w ** 2, 0, 1))
+    local = np.c_[s * np.cos(phi), s * np.sin(phi), w]
+    m = ori.unit(mean)
+    e1 = ori.unit(np.cross(m, [0.1, 0.2, 0.97]))
+    e2 = np.cross(m, e1)
+    v = local @ np.stack([e1, e2, m])
+    return v * rng.choice([-1.0, 1.0], n)[:, None]
+
+
+def test_axial_embedding_distance_is_axial():
+    rng = np.random.default_rng(0)
+    a, b = ori.unit(rng.normal(size=(200, 3))), ori.unit(rng.normal(size=(200, 3)))
+    d = np.linalg.norm(axial_embedding(a) - axial_embedding(b), axis=1)
+    ang = np.radians(ori.axial_angle_deg(a, b))
+    np.testing.assert_allclose(d, np.sqrt(2) * np.sin(ang), atol=1e-12)
+    np.testing.assert_allclose(axial_embedding(a), axial_embedding(-a))
+
+
+def test_scaled_parameters_keep_the_paper_share():
+    cfg = JointSetsConfig()
+    assert scaled_cluster_params(300_000, cfg) == (10_000, 100)
+    mcs, ms = scaled_cluster_params(60_000, cfg)
+    assert (mcs, ms) == (2000, 20)
+    assert scaled_cluster_params(100, cfg)[0] == cfg.min_cluster_floor
+
+
+@pytest.mark.parametrize("dip", [80.0, 86.0, 89.5])
+def test_sub_vertical_set_is_one_set_with_the_right_mean(dip):
+    """Normals of a near-vertical set straddle the horizontal: upward flipping splits them
+    across the primitive circle. The axial clustering must still give one set."""
+    rng = np.random.default_rng(int(dip))
+    sets = [(dip, 40.0), (35.0, 200.0), (60.0, 300.0)]
+    normals = np.concatenate([_fisher(ori.dip_dd_to_normal(d, a), 150, 4000, rng) for d, a in sets])
+    truth = np.repeat(np.arange(3), 4000)
+    up = ori.upward(normals[truth == 0])
+    assert min((up[:, :2] @ [np.sin(np.radians(40)), np.cos(np.radians(40))] > 0).mean(),
+               (up[:, :2] @ [np.sin(np.radians(40)), np.cos(np.radians(40))] < 0).mean()) > 0.01
+    means, lab = cluster_poles(normals, JointSetsConfig())
+    assert len(means) == 3
+    for k, (d, a) in enumerate(sets):
+        j = np.argmin(ori.axial_angle_deg(means, ori.dip_dd_to_normal(d, a)))
+        assert ori.axial_angle_deg(means[j], ori.dip_dd_to_normal(d, a)) < 1.0
+        assert (lab[truth == k] == j).mean() > 0.9
+
+
+def test_paper_fabric_sets_from_normals():
+    rng = np.random.default_rng(7)
+    normals = np.concatenate([_fisher(ori.dip_dd_to_normal(d, a), 80, 3000, rng) for d, a in PAPER])
+    noise = ori.unit(rng.normal(size=(3000, 3)))
+    means, _ = cluster_poles(np.concatenate([normals, noise]), JointSetsConfig())
+    assert len(means) == 6
+    for d, a in PAPER:
+        assert ori.axial_angle_deg(means, ori.dip_dd_to_normal(d, a)).min() < 1.5
+
+
+def test_outline_concave_and_convex():
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(0, 1, (6000, 2))
+    uv = uv[~((uv[:, 0] > 0.5) & (uv[:, 1] > 0.5))]  # an L shape, area 0.75
+    poly, area = outline_2d(uv, "concave", max_edge=0.05)
+    assert area == pytest.approx(0.75, rel=0.05)
+    assert len(poly) >= 6
+    _, hull = outline_2d(uv, "convex")
+    assert hull == pytest.approx(0.875, rel=0.03)  # the hull cuts the notch diagonally
+
+
+def test_set_spacing_along_pole():
+    n = ori.dip_dd_to_normal(60, 120)
+    along = ori.unit(np.cross(n, [0, 0, 1]))  # in the plane: offsets there do not count
+    cents = np.array([n * d + 0.3 * i * along for i, d in enumerate([0, 0.5, 1.0, 1.52, 2.0, 2.01])])
+    assert set_spacing(n, cents) == pytest.approx(0.5, abs=0.02)
+
+
+def _run(tmp_path, xyz, **over):
+    from compute.pipeline import default_config, run_pipeline
+    from compute.plyio import write_ply
+
+    p = tmp_path / "scan.ply"
+    write_ply(p, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
+    cfg = default_config()
+    for name in ("floor", "bolts", "assessment", "reports", "usd"):
+        getattr(cfg, name).enabled = False
+    for k, v in over.items():
+        stage, opt = k.split("__")
+        setattr(getattr(cfg, stage), opt, v)
+    return run_pipeline(p, None, cfg, stop_after="joint_planes")
+
+
+def test_bedding_and_sub_vertical_facets(tmp_path):
+    """A sub-horizontal bedding set (10 deg) and a sub-vertical set (86 deg) in facets."""
+    fab = [(10, 200), (86, 20), (55, 300)]
+    xyz, _, _, truth = facets(fab, kappa=400, seed=3)
+    r, ctx = _run(tmp_path, xyz)
+    assert len(r.sets) == 3
+    for m in truth:  # against the orientations actually sampled
+        ang = [ori.axial_angle_deg(s.normal, m) for s in r.sets]
+        assert min(ang) < 2.0
+    assert sorted(s.plane_count for s in r.sets) == [3, 3, 3]
+    for pl in r.planes:
+        assert 1.0 < pl.area_m2 < 1.4 ** 2 * 1.05
+        assert len(pl.outline) >= 4
+        c = np.array(pl.centroid)
+        assert np.abs(c - [402310.0, 7005120.0, -1240.0]).max() < 10  # input frame
+
+
+def test_curved_smooth_surface_gives_no_sets(tmp_path):
+    """Shotcrete-like: a smooth arched back and walls, planar locally but not a joint face."""
+    rng = np.random.default_rng(4)
+    n = 250_000
+    t = rng.uniform(0, np.pi, n)
+    x = rng.uniform(0, 8, n)
+    R = 2.5 + 0.05 * np.sin(1.3 * x) * np.cos(2 * t)
+    xyz = np.c_[x, R * np.cos(t), 1.5 + R * np.sin(t)] + rng.normal(0, 0.002, (n, 3))
+    r, _ = _run(tmp_path, xyz)
+    assert r.sets == []
+    assert any("no joint sets" in m or "no planar rock" in m for m in r.messages)

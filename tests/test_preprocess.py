@@ -1,0 +1,63 @@
+"""Preprocessing: voxel grid, outlier removal, spacing (kNN vs Delaunay), radius, floor."""
+import numpy as np
+import pytest
+
+from compute.preprocess import (cloth_floor, point_spacing, statistical_outliers, support_radius,
+                                voxel_grid)
+
+
+def _surface(n=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    u, v = rng.uniform(0, 2, n), rng.uniform(0, 2, n)
+    # an oblique, gently curved surface (no axis-aligned lattice)
+    return np.c_[u, v, 0.3 * u + 0.2 * v + 0.05 * np.sin(3 * u) + 0.002 * rng.standard_normal(n)]
+
+
+def test_voxel_grid_centroids_and_inverse():
+    xyz = np.array([[0.001, 0.001, 0.001], [0.009, 0.009, 0.009], [0.031, 0.0, 0.0]])
+    cent, inv, cnt = voxel_grid(xyz, 0.02)
+    assert len(cent) == 2 and sorted(cnt.tolist()) == [1, 2]
+    assert inv[0] == inv[1] != inv[2]
+    np.testing.assert_allclose(cent[inv[0]], [0.005, 0.005, 0.005])
+
+
+def test_outliers_removed_surface_kept():
+    rng = np.random.default_rng(1)
+    surf = _surface()
+    junk = rng.uniform([0, 0, -0.5], [2, 2, 1.5], (300, 3))
+    junk = junk[np.abs(junk[:, 2] - (0.3 * junk[:, 0] + 0.2 * junk[:, 1])) > 0.2]
+    keep = statistical_outliers(np.concatenate([surf, junk]), k=6, std_ratio=1.0)
+    assert keep[len(surf):].mean() < 0.05
+    assert keep[:len(surf)].mean() > 0.85
+
+
+def test_spacing_knn_agrees_with_delaunay():
+    cent, _, _ = voxel_grid(_surface(40000), 0.02)
+    knn = point_spacing(cent, method="knn")
+    dl = point_spacing(cent, method="delaunay")
+    assert abs(knn - dl) / dl < 0.05
+    sub = point_spacing(cent, sample=2000, method="knn")
+    assert abs(sub - dl) / dl < 0.05
+
+
+def test_support_radius_paper_value_and_guard():
+    assert support_radius(0.012) == pytest.approx(0.012 * (5 - 16 * 0.012))
+    assert support_radius(0.012) == pytest.approx(0.0577, abs=1e-4)
+    rs = [support_radius(ps) for ps in np.linspace(0.005, 0.4, 60)]
+    assert all(b >= a - 1e-12 for a, b in zip(rs, rs[1:]))  # monotone where Eq. 1 falls off
+    assert support_radius(0.3) > 2.5 * 0.3 - 1e-9 or support_radius(0.3) == 0.5
+    assert support_radius(0.001) == 0.03  # clamped to the minimum
+
+
+def test_cloth_floor_separates_floor_from_back():
+    rng = np.random.default_rng(2)
+    n = 30000
+    x, y = rng.uniform(0, 10, n), rng.uniform(0, 4, n)
+    floor = np.c_[x, y, 0.02 * x + 0.05 * rng.standard_normal(n)]  # grade and ruts-like noise
+    t = rng.uniform(0, np.pi, n)
+    back = np.c_[rng.uniform(0, 10, n), 2 + 2 * np.cos(t), 1.5 + 2.5 * np.sin(t)]
+    xyz = np.concatenate([floor, back])
+    m = cloth_floor(xyz, resolution=0.5, iterations=300, threshold=0.3)
+    assert m[:n].mean() > 0.95
+    lowwall = back[:, 2] < 0.3 + 0.2
+    assert m[n:][~lowwall].mean() < 0.01

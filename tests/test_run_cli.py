@@ -1,0 +1,81 @@
+"""`rocksupport run` end to end on a small synthetic scan, and its errors for bad scans."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from compute.cli import main
+from compute.model import PointCloud, Result
+from compute.plyio import write_ply
+
+from test_joints import facets
+
+
+def _write(path, xyz):
+    write_ply(path, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+                     "intensity": np.linspace(0, 1, len(xyz)).astype(np.float32)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_out(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run")
+    xyz, _, _, truth = facets([(68, 114), (35, 112), (86, 20)], n_per_set=2, seed=5)
+    scan = _write(d / "scan.ply", xyz)
+    out = d / "out"
+    rc = main(["run", str(scan), "-o", str(out), "--no-floor", "--no-bolts", "-q"])
+    return rc, out, xyz, truth
+
+
+def test_run_writes_results_and_points(run_out):
+    rc, out, xyz, truth = run_out
+    assert rc == 0
+    r = Result.load(out, with_points=True)
+    assert r.schema == "rocksupport.results/1"
+    assert len(r.sets) == 3 and len(r.planes) == 6
+    assert r.bolts is None and r.assessment is None  # --no-bolts: absent, not empty
+    for k in ("read", "outliers", "voxel", "spacing", "features", "joint_sets", "joint_planes", "write", "total"):
+        assert k in r.timings_s
+    pc = r.points
+    assert len(pc) == r.input.points_processed
+    assert pc.xyz.dtype == np.float64 and np.abs(pc.xyz.mean(0) - xyz.mean(0)).max() < 5  # input frame
+    assert set(np.unique(pc.set_id)) <= {-1, 0, 1, 2} and (pc.bolt_id == -1).all()
+    for p in r.planes:  # plane points carry their plane's set
+        assert (pc.set_id[pc.plane_id == p.id] == p.set_id).all()
+        assert (pc.plane_id == p.id).sum() == p.point_count
+    assert pc.normals is not None and pc.intensity is not None
+    raw = json.loads((out / "results.json").read_text())
+    assert "bolts" not in raw and raw["input"]["frame_offset"] == r.input.frame_offset
+    assert not [f for f in out.iterdir() if f.name.startswith(".")]  # no temp files left
+
+
+@pytest.mark.parametrize("case,match", [("ten", "only 10 points"), ("nan", "non-finite"), ("empty", "empty file")])
+def test_bad_scans_exit_2_with_clear_message(tmp_path, case, match, capsys):
+    p = tmp_path / "bad.ply"
+    if case == "empty":
+        p.write_bytes(b"")
+    else:
+        xyz = np.random.default_rng(0).uniform(0, 1, (10 if case == "ten" else 500, 3))
+        if case == "nan":
+            xyz[3, 2] = np.nan
+        _write(p, xyz)
+    rc = main(["run", str(p), "-o", str(tmp_path / "out"), "--no-bolts", "-q"])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err and "Traceback" not in err
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
+def test_bad_config_option(tmp_path, run_out, capsys):
+    cfgf = tmp_path / "o.json"
+    cfgf.write_text(json.dumps({"joint_sets": {"planarity_min": 3}}))
+    rc = main(["run", str(run_out[1].parent / "scan.ply"), "-o", str(tmp_path / "o"), "--config", str(cfgf), "--no-bolts", "-q"])
+    assert rc == 2 and "joint_sets.planarity_min" in capsys.readouterr().err
+
+
+def test_help_is_import_light():
+    code = ("import sys; from compute.cli import build_parser; build_parser('run');"
+            "print(any(m in sys.modules for m in ('scipy', 'numba', 'fast_hdbscan', 'open3d')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
