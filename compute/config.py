@@ -117,6 +117,9 @@ class JointPlanesConfig:
     outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
     min_area_m2: float = 0.0  # drop planes with a smaller outline area
     refine_sets: bool = True  # set statistics from the points of its planes only
+    grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
+    grow_angle_deg: float = 15.0  # ... whose normals are this close to the set mean
+    max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
 
     def validate(self):
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
