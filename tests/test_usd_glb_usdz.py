@@ -109,3 +109,18 @@ def test_cancelled_stage_leaves_only_whole_files(result, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["georef.usda", "scene.usdc"]
     back = read_stage(tmp_path / "scene.usdc")
     assert back.bolts == result.bolts and len(back.planes) == len(result.planes)
+
+
+def test_empty_result_still_gives_valid_files(tmp_path):
+    from compute.model import InputInfo, PointCloud, Result
+
+    empty = np.zeros(0, np.int32)
+    r = Result(input=InputInfo(path="x.ply", points_raw=0, frame_offset=[402300.0, 7005100.0, -1300.0]),
+               sets=[], planes=[], bolts=[], points=PointCloud(xyz=np.zeros((0, 3)), set_id=empty,
+                                                                plane_id=empty, bolt_id=empty))
+    export_stage(_ctx(r, tmp_path), UsdConfig())
+    assert validation_errors(tmp_path / "scene.usdc") == [] and validation_errors(tmp_path / "scene.usdz") == []
+    back = read_stage(tmp_path / "scene.usdc")
+    assert back.sets == [] and back.bolts == [] and len(back.points) == 0
+    scene = trimesh.load(tmp_path / "scene.glb")
+    assert len(scene.geometry) == 0 and scene.metadata["rocksupport"]["frameOffset"] == r.input.frame_offset

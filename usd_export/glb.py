@@ -80,7 +80,21 @@ def build_scene(result: Result):
     return scene
 
 
+def _empty_glb(scene) -> bytes:
+    """A valid GLB with only the World node (trimesh refuses to export empty scenes)."""
+    import json
+    import struct
+
+    doc = {"asset": {"version": "2.0", "generator": "rocksupport usd_export"}, "scene": 0,
+           "scenes": [{"nodes": [0], "extras": scene.metadata}],
+           "nodes": [{"name": "World", "matrix": Z_UP_TO_Y_UP.T.reshape(-1).tolist()}]}
+    body = json.dumps(doc).encode()
+    body += b" " * (-len(body) % 4)
+    return struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(body)) + struct.pack("<I4s", len(body), b"JSON") + body
+
+
 def write_glb(result: Result, path: str | os.PathLike) -> None:
     """Write ``result`` as binary glTF at ``path``, atomically."""
-    data = build_scene(result).export(file_type="glb")
+    scene = build_scene(result)
+    data = scene.export(file_type="glb") if scene.geometry else _empty_glb(scene)
     atomic_write_bytes(path, data)
