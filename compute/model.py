@@ -305,6 +305,10 @@ class GTBolt:
     location: str  # back | wall | face
     raw_point_count: int = 0  # bar points (plate and nut excluded)
     plate_point_count: int = 0
+    plate_center: Vec3 | None = None  # centre of the bearing plate's seat (simulator)
+    plate_normal: Vec3 | None = None  # unit, from the rock towards the drive
+    plate_radius_m: float | None = None
+    plate_kind: str | None = None  # domed | bent
 
 
 @dataclass
