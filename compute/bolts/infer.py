@@ -1,5 +1,5 @@
-"""Run the segmenter over a RoiSet: every ROI point labelled (fixed-size chunks covering
-all points), probabilities averaged where ROIs overlap."""
+"""Run the segmenter over a RoiSet: fixed-size evenly spread samples per ROI, every ROI
+point labelled by its nearest sample, probabilities averaged where ROIs overlap."""
 from __future__ import annotations
 
 from functools import lru_cache
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compute.bolts.roi import RoiSet, cover_chunks
+from compute.bolts.roi import RoiSet, sample_roi
 
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "bolt_dgcnn.pt"
 
@@ -23,27 +23,31 @@ def cached_model(path: str):
     return load_model(path)
 
 
-def predict_pool(model, rois: RoiSet, n_points: int, batch: int = 64, seed: int = 0) -> np.ndarray:
-    """Bolt probability (U,) per pool point; points in no ROI get 0."""
+def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 64,
+                 seed: int = 0) -> np.ndarray:
+    """Bolt probability (U,) per pool point; points in no ROI get 0.
+
+    Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``); every
+    other ROI point takes the probability of its nearest sample; ROIs that overlap are
+    averaged."""
     import torch
+    from scipy.spatial import cKDTree
 
     torch.set_num_threads(2)
     rng = np.random.default_rng(seed)
-    jobs = []  # (roi, pool indices of the chunk)
-    for r, mem in enumerate(rois.members):
-        if len(mem) == 0:
-            continue
-        for c in cover_chunks(len(mem), n_points, rng):
-            jobs.append((r, mem[c]))
     psum = np.zeros(len(rois.pool_idx))
     pcnt = np.zeros(len(rois.pool_idx))
+    todo = [r for r, mem in enumerate(rois.members) if len(mem)]
     with torch.inference_mode():
-        for b in range(0, len(jobs), batch):
-            part = jobs[b:b + batch]
-            x = torch.from_numpy(np.stack([rois.inputs(r, sel) for r, sel in part]))
+        for b in range(0, len(todo), batch):
+            part = todo[b:b + batch]
+            sels = [rois.members[r][sample_roi(rois.pool_xyz[rois.members[r]], n_points, voxel_m, rng)]
+                    for r in part]
+            x = torch.from_numpy(np.stack([rois.inputs(r, sel) for r, sel in zip(part, sels)]))
             p = torch.sigmoid(model(x)).numpy()
-            for (r, sel), pr in zip(part, p):
-                u, first = np.unique(sel, return_index=True)  # padded repeats count once
-                np.add.at(psum, u, pr[first])
-                np.add.at(pcnt, u, 1.0)
+            for r, sel, pr in zip(part, sels, p):
+                mem = rois.members[r]
+                _, j = cKDTree(rois.pool_xyz[sel]).query(rois.pool_xyz[mem], k=1)
+                psum[mem] += pr[j]
+                pcnt[mem] += 1.0
     return np.where(pcnt > 0, psum / np.maximum(pcnt, 1), 0.0)

@@ -91,3 +91,22 @@ def cover_chunks(m: int, n: int, rng: np.random.Generator) -> list[np.ndarray]:
             c = np.concatenate([c, rng.choice(m, n - len(c), replace=m < n - len(c))])
         chunks.append(c)
     return chunks
+
+
+def sample_roi(xyz: np.ndarray, n: int, voxel_m: float, rng: np.random.Generator) -> np.ndarray:
+    """n indices into xyz (M, 3) spread evenly over the ROI: one random point per cell of
+    ``voxel_m`` first (a random n of those when there are more), then other points, then
+    repeats when M < n. Evenly spread keeps a thin bar visible among dense rock."""
+    m = len(xyz)
+    perm = rng.permutation(m)
+    key = np.floor(xyz[perm] / voxel_m).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    lead = perm[first]
+    if len(lead) >= n:
+        return rng.choice(lead, n, replace=False)
+    rest = np.setdiff1d(perm, lead, assume_unique=True)
+    rest = rest[rng.permutation(len(rest))][: n - len(lead)]
+    out = np.concatenate([lead, rest])
+    if len(out) < n:
+        out = np.concatenate([out, rng.choice(out, n - len(out), replace=True)])
+    return out

@@ -1,0 +1,81 @@
+"""The model card docs/models/bolt-dgcnn.md, written by ``rocksupport train-bolts``.
+
+Everything above the line ``<!-- evaluation -->`` is regenerated from the training run;
+the held-out evaluation written below it (by hand from ``python -m
+compute.bolts.evaluate``) is kept.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+MARK = "<!-- evaluation -->"
+
+
+def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
+    from compute.atomic import atomic_write_text
+    from compute.bolts.train import loss_plot
+
+    hist = meta["history"]
+    png = path.with_name("bolt-dgcnn-loss.png")
+    loss_plot(hist, png)
+    last = hist[-1]
+    n_par = sum(p.numel() for p in model.parameters())
+    tail = ""
+    if path.is_file() and MARK in path.read_text():
+        tail = path.read_text().split(MARK, 1)[1]
+    seeds = meta["train_seeds"]
+    rows = "\n".join(
+        f"| {h['epoch']} | {h['loss']:.4f} | {h['val_loss']:.4f} | {h.get('val_iou', 0):.3f} | "
+        f"{h.get('val_precision', 0):.3f} | {h.get('val_recall', 0):.3f} | {h['seconds']:.0f} |" for h in hist)
+    text = f"""# Bolt segmenter: a small DGCNN
+
+Per-point bolt-bar / other segmentation of the regions of interest (ROIs) that the
+candidate filter cuts from the full-resolution cleaned cloud (`compute/bolts/`).
+Weights: `compute/bolts/weights/bolt_dgcnn.pt` ({n_par:,} parameters), trained on
+this machine's CPU by
+
+    rocksupport train-bolts --seeds {seeds[0]}-{seeds[-1]} --val-seeds {meta['val_seeds'][0]}-{meta['val_seeds'][-1]} --epochs {meta['epochs']}
+
+## Model
+- Input per ROI: {meta['n_points']} points sampled evenly (one per {meta['sample_voxel_m'] * 100:.0f} mm cell first) from
+  the ROI (sphere of {meta['roi_radius_m']} m); per point xyz minus the ROI centre divided by the radius, and
+  the three eigenvalues of the full-resolution covariance within {meta['feature_radius_m']} m divided by their sum.
+- Spatial transform net on xyz, three EdgeConv blocks (k = 12, 32 channels; the first on
+  the xyz kNN graph, the next two on graphs rebuilt in their own feature space),
+  concatenation, a 128-wide embedding max-pooled into a global context, a shared MLP
+  (64, 32) and one logit per point; bar points at sigmoid > {bcfg.threshold}.
+- Loss: binary cross-entropy with positives weighted by {meta['pos_weight']:.2f} (square root of
+  the negative/positive ratio in an epoch's ROIs); plate and nut points are negatives.
+- Inference: the same even sampling per ROI, every other ROI point takes its nearest
+  sample's probability, overlapping ROIs are averaged.
+
+## Data
+- Simulator (`compute.synthetic`), short drives (`SimConfig.small`) scanned at the
+  paper-sized preset's density (angular step drawn per seed in 0.10-0.16 deg), all
+  distractors on. Training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
+  {', '.join(map(str, meta['val_seeds']))}; both disjoint from the evaluation seeds
+  (101, 201-203, 301, ...), which `train-bolts` refuses.
+- ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
+  (>= 5 bar points) and {meta['train_free_rois']:,} none; each epoch uses every bolt ROI and a fresh
+  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs.
+- Augmentation: a random 3-D rotation per sample (bolts stand in roofs and walls at any
+  angle), 4 mm jitter.
+- Candidate recall on these scans (bolts with >= 20 raw bar points whose bar lies >= 90 %
+  inside the ROIs): {meta['candidate_recall_mean'] if meta['candidate_recall_mean'] is None else f"{meta['candidate_recall_mean']:.3f}"}.
+
+## Training
+{meta['epochs']} epochs, batch {meta['batch']}, Adam with a one-cycle schedule (max lr {meta['lr']}),
+torch {meta['torch']} on 2 threads: data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
+cached per seed), training {meta['train_seconds'] / 60:.1f} min.
+
+![loss curve](bolt-dgcnn-loss.png)
+
+| epoch | train loss | val loss | val IoU | val precision | val recall | s |
+|---|---|---|---|---|---|---|
+{rows}
+
+Validation (bar points of the validation ROIs, plate/nut ignored, inference path):
+IoU {last.get('val_iou', 0):.3f}, precision {last.get('val_precision', 0):.3f}, recall {last.get('val_recall', 0):.3f}.
+
+{MARK}{tail}"""
+    atomic_write_text(path, text)

@@ -1,0 +1,113 @@
+"""Labelled ROIs from simulated scans, for training and validating the bolt segmenter.
+
+``scan_rois(seed)`` simulates a drive, runs the pipeline's own preprocessing and feature
+stages on it (so candidates and ROIs are exactly what inference sees), cuts the ROIs and
+labels every ROI point with the simulator's class (1 = bar, 0 = anything else, plate and
+nut kept apart so the loss can treat them as negatives and the IoU can ignore them).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from compute.bolts.roi import RoiSet
+
+
+@dataclass
+class ScanRois:
+    seed: int
+    rois: RoiSet
+    pool_class: np.ndarray  # (U,) simulator class id per pool point
+    pool_gt_bolt: np.ndarray  # (U,) simulator bolt id per pool point (-1 none)
+    gt_bolts: list  # compute.model.GTBolt, local frame
+    n_raw: int
+    xyz: np.ndarray  # processed cloud (local)
+    curvature: np.ndarray
+    clean_xyz: np.ndarray  # full resolution (local)
+    clean_class: np.ndarray
+    clean_bolt: np.ndarray
+
+
+def training_sim_config(seed: int, kind: str = "train"):
+    """Simulator config for a training/validation seed: a short drive scanned at the
+    density of the paper-sized preset (angular step varied per seed), distractors on."""
+    from compute.synthetic import SimConfig
+
+    if kind == "paper":
+        return SimConfig.paper(seed)
+    rng = np.random.default_rng(seed)
+    step = float(rng.uniform(0.1, 0.16))
+    return SimConfig.small(seed, angular_step_deg=step, distractors=True)
+
+
+def prepare_scan(xyz_input: np.ndarray, labels: dict, gt, pipeline_cfg=None):
+    """Run read-equivalent + preprocess + features on simulator output; returns the
+    Context (local frame) and per-clean-point class / bolt id."""
+    from scipy.spatial import cKDTree
+
+    from compute.config import PipelineConfig
+    from compute.features import features_stage
+    from compute.io import local_origin
+    from compute.model import InputInfo, Result
+    from compute.pipeline import Context
+    from compute.preprocess import floor_stage, outlier_stage, spacing_stage, voxel_stage
+
+    cfg = pipeline_cfg or PipelineConfig()
+    ctx = Context(scan_path="<simulated>", out_dir=None, progress=lambda *a: None, cancel=lambda: False)
+    ctx.result = Result(input=InputInfo(path="<simulated>", points_raw=len(xyz_input)))
+    ctx.offset = local_origin(xyz_input, cfg.read.origin_round_m)
+    raw = np.asarray(xyz_input, dtype=np.float64) - ctx.offset
+    ctx.raw_xyz = raw
+    outlier_stage(ctx, cfg.outliers)
+    voxel_stage(ctx, cfg.voxel)
+    floor_stage(ctx, cfg.floor)
+    spacing_stage(ctx, cfg.spacing)
+    features_stage(ctx, cfg.features)
+    _, j = cKDTree(raw).query(ctx.clean_xyz, k=1, workers=-1)
+    cls = np.asarray(labels["class_id"])[j].astype(np.int32)
+    bid = np.asarray(labels["bolt_id"])[j].astype(np.int32)
+    return ctx, cls, bid
+
+
+def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None) -> ScanRois:
+    """Simulate seed (or use ``sim``), preprocess, cut and label the ROIs."""
+    from compute.bolts.stage import candidates_and_rois
+
+    if sim is None:
+        from compute.synthetic import simulate
+
+        sim = simulate(training_sim_config(seed, kind))
+    ctx, cls, bid = prepare_scan(sim.xyz, sim.labels, sim.gt)
+    _, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, bolts_cfg)
+    off = ctx.offset
+    gts = []
+    for g in sim.gt.bolts:
+        import dataclasses
+
+        gts.append(dataclasses.replace(g, head=list(np.asarray(g.head) - off), collar=list(np.asarray(g.collar) - off),
+                                       tip=list(np.asarray(g.tip) - off)))
+    return ScanRois(seed, rois, cls[rois.pool_idx], bid[rois.pool_idx], gts, len(sim.xyz), ctx.xyz,
+                    np.asarray(ctx.curvature), ctx.clean_xyz, cls, bid)
+
+
+def candidate_recall(s: ScanRois, min_raw_points: int = 20, min_cover: float = 0.9) -> dict:
+    """Share of GT bolts (>= ``min_raw_points`` raw bar points) whose full-resolution bar
+    points lie at least ``min_cover`` inside the ROIs; also the bar-point coverage."""
+    from compute.model import CLASS_ID
+
+    in_roi = np.zeros(len(s.clean_xyz), bool)
+    in_roi[s.rois.pool_idx] = True
+    bar = s.clean_class == CLASS_ID["bolt"]
+    hit = tot = 0
+    for g in s.gt_bolts:
+        if g.raw_point_count < min_raw_points:
+            continue
+        m = bar & (s.clean_bolt == g.id)
+        if not m.any():
+            continue
+        tot += 1
+        hit += in_roi[m].mean() >= min_cover
+    return {"bolts": tot, "recalled": int(hit), "recall": hit / tot if tot else None,
+            "bar_point_coverage": float(in_roi[bar].mean()) if bar.any() else None,
+            "rois": len(s.rois), "pool_points": int(len(s.rois.pool_idx))}

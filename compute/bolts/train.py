@@ -1,0 +1,291 @@
+"""``rocksupport train-bolts``: train the bolt segmenter on simulated scans, on the CPU.
+
+Seeds are disjoint from every evaluation seed (training 1000-1099 by default). Each seed's
+labelled ROIs are cached under ``--cache`` so a rerun skips the simulation. Writes the
+weights (``--out``) and the model card ``docs/models/bolt-dgcnn.md`` with its loss curve.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+DEFAULT_OUT = Path(__file__).parent / "weights" / "bolt_dgcnn.pt"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "models"
+
+
+def _seeds(text: str) -> list[int]:
+    """'1000-1039,1050' -> [1000, ..., 1039, 1050]."""
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-")
+            out += list(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="weights file to write (default: the committed one)")
+    p.add_argument("--seeds", default="1000-1035", help="training simulator seeds, e.g. 1000-1035")
+    p.add_argument("--val-seeds", default="1090-1093", help="validation seeds (also disjoint from evaluation)")
+    p.add_argument("--epochs", type=int, default=14)
+    p.add_argument("--n-points", type=int, default=512, help="points per ROI sample")
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--neg-ratio", type=float, default=1.5, help="bolt-free ROIs per bolt ROI per epoch")
+    p.add_argument("--cache", default=str(Path.home() / ".cache" / "rocksupport" / "bolt_rois"),
+                   help="folder for the per-seed labelled ROI cache")
+    p.add_argument("--card", default=str(DOCS / "bolt-dgcnn.md"), help="model card to write ('' = none)")
+    p.add_argument("--threads", type=int, default=2)
+
+
+# ---- data --------------------------------------------------------------------------------
+def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
+    """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
+    import numpy as np
+
+    f = cache / f"{kind}_{seed}_r{bcfg.roi_radius_m}_f{bcfg.roi_feature_radius_m}_v2.npz"
+    if f.is_file():
+        z = np.load(f, allow_pickle=False)
+        d = {k: z[k] for k in z.files}
+    else:
+        from compute.bolts.dataset import candidate_recall, scan_rois
+
+        s = scan_rois(seed, bcfg, kind)
+        lens = np.array([len(m) for m in s.rois.members], dtype=np.int64)
+        d = {
+            "pool_xyz": s.rois.pool_xyz.astype(np.float32), "pool_feat": s.rois.pool_feat,
+            "pool_class": s.pool_class.astype(np.int8), "centres": s.rois.centres.astype(np.float32),
+            "members": np.concatenate(s.rois.members + [np.zeros(0, np.int64)]).astype(np.int32),
+            "lens": lens, "recall": np.array([candidate_recall(s)["recall"] or np.nan]),
+        }
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = f.with_suffix(".tmp.npz")
+        np.savez(tmp, **d)
+        tmp.replace(f)
+    d["starts"] = np.concatenate([[0], np.cumsum(d["lens"])])
+    return d
+
+
+def _samples(d: dict, radius: float, n: int, voxel: float, rng, rois: list[int]):
+    """Stack network inputs (B, 6, n) and labels (B, n) for ROI indices ``rois`` of seed data d."""
+    import numpy as np
+
+    from compute.bolts.roi import sample_roi
+    from compute.model import CLASS_ID
+
+    xs, ys = [], []
+    for r in rois:
+        mem = d["members"][d["starts"][r]:d["starts"][r + 1]]
+        sel = mem[sample_roi(d["pool_xyz"][mem].astype(np.float64), n, voxel, rng)]
+        xyz = (d["pool_xyz"][sel] - d["centres"][r]) / radius
+        xs.append(np.concatenate([xyz, d["pool_feat"][sel]], 1).T)
+        ys.append((d["pool_class"][sel] == CLASS_ID["bolt"]).astype(np.float32))
+    return np.stack(xs).astype(np.float32), np.stack(ys)
+
+
+def _random_rotations(rng, b: int):
+    import numpy as np
+
+    q = rng.normal(size=(b, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1).astype(np.float32)
+
+
+def roi_split(d: dict, min_bar: int = 5):
+    """(bolt ROI indices, bolt-free ROI indices) of one seed's data."""
+    import numpy as np
+
+    from compute.model import CLASS_ID
+
+    bar = (d["pool_class"] == CLASS_ID["bolt"])[d["members"]]
+    per = np.add.reduceat(bar.astype(np.int64), d["starts"][:-1]) if len(bar) else np.zeros(0, np.int64)
+    per = np.where(d["lens"] > 0, per, 0)
+    return np.flatnonzero(per >= min_bar), np.flatnonzero((per == 0) & (d["lens"] > 0))
+
+
+# ---- validation --------------------------------------------------------------------------
+def point_metrics(model, data: list[dict], bcfg, n: int, voxel: float) -> dict:
+    """Pool-level bar IoU/precision/recall with the inference path (plate/nut ignored)."""
+    import numpy as np
+
+    from compute.bolts.infer import predict_pool
+    from compute.bolts.roi import RoiSet
+    from compute.model import CLASS_ID
+
+    inter = pred_n = true_n = union = 0
+    for d in data:
+        members = [d["members"][d["starts"][r]:d["starts"][r + 1]].astype(np.int64) for r in range(len(d["lens"]))]
+        rois = RoiSet(d["centres"].astype(np.float64), bcfg.roi_radius_m, np.arange(len(d["pool_xyz"])),
+                      d["pool_xyz"].astype(np.float64), d["pool_feat"], members)
+        p = predict_pool(model, rois, n, voxel) > bcfg.threshold
+        keep = d["pool_class"] != CLASS_ID["plate_nut"]
+        t = (d["pool_class"] == CLASS_ID["bolt"]) & keep
+        p = p & keep
+        inter += int((p & t).sum())
+        union += int((p | t).sum())
+        pred_n += int(p.sum())
+        true_n += int(t.sum())
+    return {"iou": inter / max(union, 1), "precision": inter / max(pred_n, 1), "recall": inter / max(true_n, 1)}
+
+
+# ---- training ----------------------------------------------------------------------------
+def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: int, batch: int, lr: float,
+          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print):
+    """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight)."""
+    import numpy as np
+    import torch
+
+    from compute.bolts.dgcnn import BoltDGCNN, weighted_bce
+    from compute.model import CLASS_ID
+
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    splits = [roi_split(d) for d in train_data]
+    pos = [(i, r) for i, (p, _) in enumerate(splits) for r in p]
+    neg = [(i, r) for i, (_, q) in enumerate(splits) for r in q]
+    bar = sum(int((d["pool_class"] == CLASS_ID["bolt"]).sum()) for d in train_data)
+    # positive weight from the share of bar points in a sampled epoch's ROIs
+    probe = [pos[j] for j in rng.choice(len(pos), min(len(pos), 200), replace=False)]
+    frac = np.mean([_samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r])[1].mean() for i, r in probe])
+    n_neg = int(min(len(neg), neg_ratio * len(pos)))
+    frac_epoch = frac * len(pos) / (len(pos) + n_neg)
+    pos_weight = float(np.clip((1 - frac_epoch) / max(frac_epoch, 1e-6), 1.0, 50.0) ** 0.5)
+    log(f"train: {len(pos)} bolt ROIs, {len(neg)} bolt-free ROIs ({n_neg}/epoch), {bar} bar points; "
+        f"pos_weight {pos_weight:.2f}")
+    model = BoltDGCNN()
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    steps = epochs * -(-(len(pos) + n_neg) // batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 1), pct_start=0.15)
+    hist = []
+    for ep in range(epochs):
+        t0 = time.perf_counter()
+        model.train()
+        items = pos + [neg[j] for j in rng.choice(len(neg), n_neg, replace=False)]
+        order = rng.permutation(len(items))
+        tot, cnt = 0.0, 0
+        for b in range(0, len(order), batch):
+            part = [items[j] for j in order[b:b + batch]]
+            xs, ys = [], []
+            for i in sorted({i for i, _ in part}):
+                x, y = _samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r for k, r in part if k == i])
+                xs.append(x)
+                ys.append(y)
+            x, y = np.concatenate(xs), np.concatenate(ys)
+            rot = _random_rotations(rng, len(x))
+            x[:, :3] = np.einsum("bij,bjn->bin", rot, x[:, :3]) + rng.normal(0, 0.004, x[:, :3].shape)
+            opt.zero_grad()
+            loss = weighted_bce(model(torch.from_numpy(x)), torch.from_numpy(y), pos_weight)
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += loss.item() * len(x)
+            cnt += len(x)
+        model.eval()
+        vm = point_metrics(model, val_data, bcfg, n, voxel) if val_data else {}
+        h = {"epoch": ep + 1, "loss": tot / max(cnt, 1), "seconds": time.perf_counter() - t0, **{f"val_{k}": v for k, v in vm.items()}}
+        with torch.no_grad():
+            vl, vn = 0.0, 0
+            for d in val_data:
+                p, _ = roi_split(d)
+                vr = np.random.default_rng(1)
+                for b in range(0, len(p), batch):
+                    x, y = _samples(d, bcfg.roi_radius_m, n, voxel, vr, list(p[b:b + batch]))
+                    vl += weighted_bce(model(torch.from_numpy(x)), torch.from_numpy(y), pos_weight).item() * len(x)
+                    vn += len(x)
+            h["val_loss"] = vl / max(vn, 1)
+        hist.append(h)
+        log("epoch {epoch:2d}  loss {loss:.4f}  val_loss {val_loss:.4f}  val IoU {iou:.3f} P {p:.3f} R {r:.3f}  "
+            "({seconds:.0f} s)".format(iou=h.get("val_iou", float("nan")), p=h.get("val_precision", float("nan")),
+                                       r=h.get("val_recall", float("nan")), **h))
+    return model, hist, pos_weight
+
+
+def loss_plot(hist: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in hist]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(ep, [h["loss"] for h in hist], "o-", label="train")
+    ax[0].plot(ep, [h["val_loss"] for h in hist], "s-", label="validation (bolt ROIs)")
+    ax[0].set_xlabel("epoch")
+    ax[0].set_ylabel("weighted BCE")
+    ax[0].legend()
+    for k, lab in (("val_iou", "IoU"), ("val_precision", "precision"), ("val_recall", "recall")):
+        ax[1].plot(ep, [h.get(k) for h in hist], "o-", label=lab)
+    ax[1].set_xlabel("epoch")
+    ax[1].set_ylabel("validation, bar points")
+    ax[1].set_ylim(0, 1)
+    ax[1].legend()
+    fig.tight_layout()
+    from compute.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+
+
+def main(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from compute.bolts.dgcnn import save_model
+    from compute.config import BoltsConfig
+    from compute.errors import InputError
+
+    torch.set_num_threads(args.threads)
+    seeds, val_seeds = _seeds(args.seeds), _seeds(args.val_seeds)
+    from compute.bolts.evaluate import EVAL_SEEDS
+
+    clash = (set(seeds) | set(val_seeds)) & set(EVAL_SEEDS)
+    if clash:
+        raise InputError(f"--seeds/--val-seeds overlap the evaluation seeds {sorted(clash)}")
+    if set(seeds) & set(val_seeds):
+        raise InputError("--seeds and --val-seeds overlap")
+    if args.epochs < 1:
+        raise InputError(f"--epochs={args.epochs} must be >= 1")
+    bcfg = BoltsConfig()
+    cache = Path(args.cache)
+    t0 = time.perf_counter()
+    tr = []
+    for s in seeds:
+        tr.append(load_seed(s, cache, bcfg))
+        print(f"seed {s}: {len(tr[-1]['lens'])} ROIs ({time.perf_counter() - t0:.0f} s)", flush=True)
+    va = [load_seed(s, cache, bcfg) for s in val_seeds]
+    t_data = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    model, hist, pw = train(tr, va, bcfg, args.epochs, args.n_points, args.batch, args.lr, args.neg_ratio,
+                            log=lambda m: print(m, flush=True))
+    t_train = time.perf_counter() - t1
+    recall = [float(d["recall"][0]) for d in tr + va if np.isfinite(d["recall"][0])]
+    pos = sum(len(roi_split(d)[0]) for d in tr)
+    neg = sum(len(roi_split(d)[1]) for d in tr)
+    meta = {
+        "n_points": args.n_points, "sample_voxel_m": 0.01, "roi_radius_m": bcfg.roi_radius_m,
+        "feature_radius_m": bcfg.roi_feature_radius_m, "train_seeds": seeds, "val_seeds": val_seeds,
+        "train_rois": int(sum(len(d["lens"]) for d in tr)), "train_bolt_rois": int(pos), "train_free_rois": int(neg),
+        "val_rois": int(sum(len(d["lens"]) for d in va)), "epochs": args.epochs, "batch": args.batch, "lr": args.lr,
+        "pos_weight": pw, "history": hist, "data_seconds": t_data, "train_seconds": t_train,
+        "candidate_recall_mean": float(np.mean(recall)) if recall else None,
+        "torch": torch.__version__,
+    }
+    save_model(model, args.out, meta)
+    print(f"wrote {args.out} ({Path(args.out).stat().st_size / 1e6:.2f} MB); data {t_data:.0f} s, "
+          f"training {t_train:.0f} s")
+    if args.card:
+        from compute.bolts.card import write_card
+
+        write_card(Path(args.card), meta, model, va, bcfg)
+        print(f"wrote {args.card}")
+    return 0
