@@ -95,3 +95,21 @@ class ServerProcess:
             self.stop()
         finally:
             self.kill()
+
+
+def sim_scan(out_dir: str | Path, seed: int = 3, **overrides) -> Path:
+    """A small simulated drive (~100 k raw points, a few bolts) for service tests -> scan.ply."""
+    from compute.synthetic.config import SimConfig
+    from compute.synthetic.simulate import simulate, write_sim
+
+    base = dict(length_m=6.0, angular_step_deg=0.9, bolted_from_m=1.5, bolted_to_m=5.0)
+    base.update(overrides)
+    return write_sim(out_dir, simulate(SimConfig.small(seed=seed, **base)))["scan"]
+
+
+def comparable(result) -> dict:
+    """A result's dict without what legitimately differs between runs (paths, timings)."""
+    d = result.to_dict()
+    d.pop("timings_s", None)
+    d["input"].pop("path", None)
+    return d
