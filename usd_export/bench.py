@@ -19,6 +19,8 @@ def run(result, out: Path, usdz_max_points: int = 200_000) -> list[tuple[str, fl
     from usd_export.stage import stage_offset, write_georef, write_stage
     from usd_export.usdz import write_usdz
 
+    import trimesh  # noqa: F401  (import cost ~1-2 s, not part of the write time)
+
     jobs = [("scene.usdc", lambda p: write_stage(result, p)),
             ("georef.usda", lambda p: write_georef(out / "scene.usdc", p, stage_offset(result))),
             ("scene.glb", lambda p: write_glb(result, p)),
