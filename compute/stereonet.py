@@ -25,8 +25,13 @@ from compute.orientation import line_trend_plunge, trend_plunge_to_vector, unit
 PROJECTIONS = {"equal_angle": "equal angle (Wulff)", "equal_area": "equal area (Schmidt)"}
 BOLT_COLOURS = {"exposed_length": ("exposed length (cm)", "viridis"),
                 "roof_deviation": ("deviation from roof normal (deg)", "plasma")}
-SET_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-               "#17becf", "#bcbd22", "#7f7f7f"]
+# Joint-set palette shared by the stereonet, the report and the USD/GLB/USDZ files (so a set
+# has one colour everywhere). No pure red and no grey: red marks out-of-cone bolts and
+# unsupported sets, grey is "no set".
+SET_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+               "#bcbd22", "#393b79", "#9c9ede"]
+NO_SET_COLOUR = "#999999"
+OUTSIDE_COLOUR = "red"  # edge of bolts outside every cone
 
 
 def _check_projection(projection: str) -> None:
@@ -134,7 +139,14 @@ def _primitive(ax) -> None:
 
 
 def set_colour(set_id: int) -> str:
-    return SET_COLOURS[int(set_id) % len(SET_COLOURS)] if set_id >= 0 else "#999999"
+    """Hex colour of joint set ``set_id`` (``NO_SET_COLOUR`` for -1)."""
+    return SET_COLOURS[int(set_id) % len(SET_COLOURS)] if set_id >= 0 else NO_SET_COLOUR
+
+
+def set_colour_rgb(set_id: int) -> tuple[float, float, float]:
+    """``set_colour`` as (r, g, b) floats in 0..1 (USD, glTF)."""
+    h = set_colour(set_id).lstrip("#")
+    return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
 
 
 def render_stereonet(result, projection: str = "equal_angle", bolt_colour: str = "exposed_length",
@@ -164,6 +176,7 @@ def render_stereonet(result, projection: str = "equal_angle", bolt_colour: str =
     ax = fig.add_axes([0.0, 0.02, 0.56, 0.88])
     _primitive(ax)
     handles = []
+    density_label = None
     if planes:
         normals = np.array([p.normal for p in planes], dtype=np.float64)
         if density and len(planes) >= 3:
@@ -171,8 +184,10 @@ def render_stereonet(result, projection: str = "equal_angle", bolt_colour: str =
             top = np.nanmax(D)
             if np.isfinite(top) and top > 1.0:
                 levels = np.linspace(1.0, top, 7)
-                ax.contourf(X, Y, D, levels=levels, cmap="Greys", alpha=0.45, zorder=1)
+                filled = ax.contourf(X, Y, D, levels=levels, cmap="Greys", alpha=0.45, zorder=1)
+                filled.set_gid("pole-density")
                 ax.contour(X, Y, D, levels=levels, colors="0.45", linewidths=0.5, zorder=1)
+                density_label = f"pole density, contours 1 to {top:.1f} x uniform (step {levels[1] - levels[0]:.1f})"
         sid = np.array([p.set_id for p in planes])
         x, y = project_vectors(normals, projection)
         for s in sorted(set(sid.tolist())):
@@ -193,8 +208,14 @@ def render_stereonet(result, projection: str = "equal_angle", bolt_colour: str =
         px, py = project_vectors(np.asarray(s.normal), projection)
         ax.scatter([px], [py], s=90, marker="s", color=c, edgecolors="black", linewidths=1.0, zorder=6,
                    gid=f"mean-pole-{s.id}")
+        # set number beside its mean pole, pushed inwards near the primitive
+        r = float(np.hypot(px, py))
+        ox, oy = (-px / r * 0.09, -py / r * 0.09) if r > 0.8 else (0.075, 0.075)
+        ax.text(px + ox, py + oy, str(s.id), fontsize=9, fontweight="bold", color="black", ha="center",
+                va="center", zorder=8, gid=f"mean-pole-label-{s.id}",
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec=c, lw=1.0, alpha=0.85))
         nplanes = sum(1 for p in planes if p.set_id == s.id)
-        label = (f"Set {s.id}  {s.dip_deg:.0f}/{s.dip_direction_deg:03.0f}  planes N={nplanes}, "
+        label = (f"Set {s.id}  {s.dip_deg:02.0f}/{s.dip_direction_deg:03.0f}  planes N={nplanes}, "
                  f"bolts in cone {n_in[s.id]}" + ("  (unsupported)" if unsupported else ""))
         handles.append(Line2D([], [], color=c, marker="o", lw=1.6, ls="--" if unsupported else "-", label=label))
     outside = 0
@@ -219,18 +240,29 @@ def render_stereonet(result, projection: str = "equal_angle", bolt_colour: str =
             if not mask.any():
                 continue
             sc = ax.scatter(bx[mask], by[mask], c=val[mask], cmap=cmap, vmin=vmin, vmax=vmax, marker=marker,
-                            s=46, edgecolors=np.where(out[mask], "red", "black").tolist(),
+                            s=46, edgecolors=np.where(out[mask], OUTSIDE_COLOUR, "black").tolist(),
                             linewidths=np.where(out[mask], 1.8, 0.6), zorder=7, plotnonfinite=True, gid=gid)
         cax = fig.add_axes([0.6, 0.08, 0.022, 0.34])
         fig.colorbar(sc, cax=cax).set_label(label, fontsize=9)
         handles.append(Line2D([], [], ls="", marker="^", mfc="0.8", mec="black", ms=8, label="bolt (as built)"))
         if proposed.any():
             handles.append(Line2D([], [], ls="", marker="D", mfc="0.8", mec="black", ms=7, label="bolt (proposed)"))
-        handles.append(Line2D([], [], ls="", marker="^", mfc="0.8", mec="red", mew=1.8, ms=8,
+        handles.append(Line2D([], [], ls="", marker="^", mfc="0.8", mec=OUTSIDE_COLOUR, mew=1.8, ms=8,
                               label=f"bolt outside all cones (N={outside})"))
-    handles.append(Line2D([], [], ls="", marker="s", mfc="white", mec="black", ms=8, label="set mean pole"))
-    handles.append(Line2D([], [], color="black", lw=1.3, label=f"cone {half_angle:g}° about set pole"))
-    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.55, 0.95), fontsize=8, frameon=False)
+    if planes:
+        handles.append(Line2D([], [], ls="", marker="o", mfc="0.5", mec="none", ms=5,
+                              label="plane pole (colour = set)"))
+    handles.append(Line2D([], [], ls="", marker="s", mfc="white", mec="black", ms=8, label="set mean pole (set no.)"))
+    handles.append(Line2D([], [], color="black", lw=1.6, label="set mean plane (great circle)"))
+    handles.append(Line2D([], [], color="black", lw=1.3, label=f"cone {half_angle:g}° about set pole"
+                          + ("; dashed: no bolt inside" if sets else "")))
+    if density_label:
+        from matplotlib.patches import Patch
+
+        handles.append(Patch(facecolor="0.75", edgecolor="0.45", lw=0.5, label=density_label))
+    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.55, 0.95), fontsize=8, frameon=False,
+               title="sets: dip/dip direction (deg)" if sets else None, title_fontsize=8,
+               alignment="left")
     head = title or "Lower hemisphere, " + PROJECTIONS[projection]
     fig.text(0.02, 0.97, head, fontsize=12, fontweight="bold", va="top")
     fig.text(0.02, 0.925, f"poles N={len(planes)}   sets N={len(sets)}   bolts N={len(bolts)}"

@@ -131,6 +131,33 @@ def test_rendered_points_are_the_projected_poles_and_bolts(projection):
     assert f"poles N={len(r.planes)}" in texts and f"bolts N={len(active)}" in texts
 
 
+def test_default_is_wulff_with_every_layer_and_legend():
+    from matplotlib.colors import to_rgb
+
+    from compute.stereonet import OUTSIDE_COLOUR, SET_COLOURS, set_colour
+    from usd_export.geometry import set_colour as usd_set_colour
+
+    r = _result()
+    fig = render_stereonet(r)  # no projection given: equal angle
+    texts = " ".join(t.get_text() for t in fig.texts)
+    assert "Lower hemisphere, equal angle (Wulff)" in texts
+    assert _gid(fig, "pole-density")  # density contours
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    for s in r.sets:
+        (coll,) = _gid(fig, f"poles-set-{s.id}")
+        normals = np.array([p.normal for p in r.planes if p.set_id == s.id])
+        assert np.allclose(coll.get_offsets(), np.column_stack(project_vectors(normals, "equal_angle")))
+        assert np.allclose(coll.get_facecolors()[0, :3], to_rgb(set_colour(s.id)))
+        (label,) = _gid(fig, f"mean-pole-label-{s.id}")
+        assert label.get_text() == str(s.id)
+        entry = [t for t in legend if t.startswith(f"Set {s.id} ")]
+        assert entry and f"planes N={len(normals)}" in entry[0] and f"{s.dip_direction_deg:03.0f}" in entry[0]
+        # one set colour everywhere (stereonet, report, USD/GLB/USDZ) and never the warning red
+        assert np.allclose(usd_set_colour(s.id), to_rgb(set_colour(s.id)), atol=1 / 255)
+    assert to_rgb(OUTSIDE_COLOUR) not in [to_rgb(c) for c in SET_COLOURS]
+    assert any("bolt outside all cones" in t for t in legend) and any("pole density" in t for t in legend)
+
+
 def test_half_angle_and_deviation_colouring_and_proposals():
     r = _result()
     r.bolts[0].status = "proposed"

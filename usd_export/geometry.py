@@ -13,6 +13,7 @@ import numpy as np
 from compute.errors import InputError
 from compute.model import Bolt, Result
 from compute.orientation import unit
+from compute.stereonet import set_colour_rgb
 
 DEFAULT_BOLT_LENGTH_M = 2.4  # same default as compute.config.AssessmentConfig
 BOLT_VISIBLE_RADIUS_M = 0.03  # drawn radius (the bar is ~22 mm; thicker so it is seen)
@@ -188,20 +189,15 @@ def cylinder_mesh(radius: float, height: float, sections: int = 12) -> tuple[np.
 
 
 # ---- colours ---------------------------------------------------------------------------
-_SET_PALETTE = np.array([
-    [0.894, 0.102, 0.110], [0.216, 0.494, 0.722], [0.302, 0.686, 0.290],
-    [0.596, 0.306, 0.639], [1.000, 0.498, 0.000], [0.651, 0.337, 0.157],
-    [0.969, 0.506, 0.749], [0.090, 0.745, 0.812], [0.737, 0.741, 0.133],
-    [0.400, 0.400, 0.400],
-])
 NO_SET_COLOUR = (0.62, 0.62, 0.60)
 
 
 def set_colour(set_id: int) -> tuple[float, float, float]:
-    """Colour (r, g, b in 0..1) of joint set ``set_id``; grey for -1."""
+    """Colour (r, g, b in 0..1) of joint set ``set_id``, the stereonet's and the report's
+    palette (``compute.stereonet.SET_COLOURS``); grey for -1."""
     if set_id < 0:
         return NO_SET_COLOUR
-    return tuple(float(x) for x in _SET_PALETTE[set_id % len(_SET_PALETTE)])
+    return set_colour_rgb(int(set_id))
 
 
 def metric_colour(value: float | None, lo: float, hi: float) -> tuple[float, float, float]:
