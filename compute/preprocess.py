@@ -106,9 +106,12 @@ def cloth_floor(xyz: np.ndarray, resolution: float, iterations: int = 500, thres
 
     CSF turns the cloud upside down internally and drapes a cloth of grid ``resolution``
     m over it, so the cloth settles on the floor from below; points within ``threshold``
-    m of the settled cloth are floor.
+    m of the settled cloth are floor. CSF's OpenMP cloth update races between threads
+    (results differ run to run), so it runs on one thread: deterministic, and on two
+    shared cores no slower.
     """
     import CSF
+    from threadpoolctl import threadpool_limits  # installed with scikit-learn
 
     csf = CSF.CSF()
     csf.params.bSloopSmooth = False
@@ -119,7 +122,8 @@ def cloth_floor(xyz: np.ndarray, resolution: float, iterations: int = 500, thres
     csf.params.time_step = 0.65
     csf.setPointCloud(np.ascontiguousarray(xyz, dtype=np.float64))
     ground, rest = CSF.VecInt(), CSF.VecInt()
-    csf.do_filtering(ground, rest, False)
+    with threadpool_limits(1, user_api="openmp"):
+        csf.do_filtering(ground, rest, False)
     mask = np.zeros(len(xyz), dtype=bool)
     mask[np.asarray(ground, dtype=np.int64)] = True
     return mask

@@ -61,3 +61,18 @@ def test_cloth_floor_separates_floor_from_back():
     assert m[:n].mean() > 0.95
     lowwall = back[:, 2] < 0.3 + 0.2
     assert m[n:][~lowwall].mean() < 0.01
+
+
+def test_cloth_floor_is_deterministic():
+    # a rough floor with many points near the class threshold: CSF's multi-threaded cloth
+    # update gave a different floor on every run here (45.7 k..46.9 k of 100 k points)
+    rng = np.random.default_rng(3)
+    n = 100000
+    x, y = rng.uniform(0, 10, n), rng.uniform(0, 4, n)
+    floor = np.c_[x, y, 0.05 * rng.standard_normal(n) + 0.3 * np.sin(3 * x) * np.cos(2 * y)]
+    t = rng.uniform(0, np.pi, n)
+    back = np.c_[rng.uniform(0, 10, n), 2 + 2 * np.cos(t), 1.5 + 2.5 * np.sin(t)]
+    xyz = np.concatenate([floor, back])
+    masks = [cloth_floor(xyz, resolution=0.1, iterations=300, threshold=0.1) for _ in range(4)]
+    for m in masks[1:]:
+        assert np.array_equal(m, masks[0])
