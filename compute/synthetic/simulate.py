@@ -108,14 +108,18 @@ def simulate(cfg: SimConfig) -> SimOutput:
     rock_m = rock.merged()
     scene = Scene([rock_m, floor])
     gt_bolts, bolt_extra, distractor_info = [], [], []
-    if cfg.bolts:
+    if cfg.bolts or cfg.distractors:
         rc = Caster(rock_m.vertices, rock_m.triangles)
         cast = lambda o, d: (lambda r: (r[0].astype(np.float64), r[2]))(rc.cast(o, d))  # noqa: E731
+    if cfg.bolts:
         parts, gt_bolts, bolt_extra = bolts_mod.build_bolts(rngs[3], cfg, frame, prof, cast)
         for p in parts:
             scene.add(p)
     if cfg.distractors:
-        parts, distractor_info = distr_mod.build_distractors(rngs[4], cfg, frame, prof, scene)
+        fc = Caster(floor.vertices, floor.triangles)
+        fcast = lambda o, d: (lambda r: (r[0].astype(np.float64), r[2]))(fc.cast(o, d))  # noqa: E731
+        parts, distractor_info = distr_mod.build_distractors(rngs[4], cfg, frame, prof, cast,
+                                                             fcast, cfg.bolted_range())
         for p in parts:
             scene.add(p)
     merged = scene.merged()
@@ -141,6 +145,7 @@ def simulate(cfg: SimConfig) -> SimOutput:
         "set_id": np.where(mixed, -1, merged.set_id[tri]).astype(np.int32),
         "plane_id": np.where(mixed, -1, face_id[tri]).astype(np.int32),
         "bolt_id": np.where(mixed, -1, merged.bolt_id[tri]).astype(np.int32),
+        "distractor_id": np.where(mixed, -1, merged.object_id[tri]).astype(np.int32),
         "station_id": ret.station.astype(np.int32),
         "mixed": mixed.astype(np.int32),
     }
@@ -166,6 +171,12 @@ def simulate(cfg: SimConfig) -> SimOutput:
                 setattr(b, k, v)
     for f in faces:
         f.centroid = (np.asarray(f.centroid) + off).tolist()
+    dcount = np.bincount(labels["distractor_id"][labels["distractor_id"] >= 0],
+                         minlength=len(distractor_info))
+    for d in distractor_info:
+        d["raw_point_count"] = int(dcount[d["id"]])
+        for k in ("centre", "bbox_min", "bbox_max"):
+            d[k] = (np.asarray(d[k]) + off).tolist()
     counts = {n: int((labels["class_id"] == i).sum()) for n, i in CLASS_ID.items()}
     gt = GroundTruth(
         seed=cfg.seed, frame_offset=off.tolist(), sets=sets, faces=faces, bolts=gt_bolts,
@@ -201,6 +212,6 @@ def write_sim(out_dir, sim: SimOutput) -> dict[str, Path]:
                               "intensity": sim.intensity.astype(np.float32)})
     write_ply(paths["labels"], {k: sim.labels[k].astype(np.int32)
                                 for k in ("class_id", "set_id", "plane_id", "bolt_id",
-                                          "station_id", "mixed")})
+                                          "distractor_id", "station_id", "mixed")})
     atomic_write_text(paths["gt"], sim.gt.to_json())
     return paths
