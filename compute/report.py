@@ -262,11 +262,12 @@ def report_html(result, stereonet_png: bytes, histograms_png: bytes | None) -> s
                           _num(b.exposed_length_m * 100, 1), _num(b.roof_deviation_deg, 1),
                           ", ".join(_e(f"{c:.2f}") for c in b.collar),
                           _e(_ids(b.inside_cone_set_ids).replace(";", ", ") or "–"),
-                          _e(_ids(b.crossed_set_ids).replace(";", ", ") or "–"), str(len(b.crossed_plane_ids))],
+                          _e(_ids(b.crossed_set_ids).replace(";", ", ") or "–"),
+                          _e(_ids(b.crossed_plane_ids).replace(";", ", ") or "–")],
                          out))
         parts.append("<h2>Bolts</h2><div class='scroll'>" + _table(
             ["bolt", "status", "trend/plunge (°)", "exposed (cm)", "roof dev. (°)", "collar (x, y, z)",
-             "inside cones", "crossed sets", "planes crossed"], rows, left=2) + "</div>")
+             "inside cones of sets", "crossed sets", "crossed planes"], rows, left=2) + "</div>")
 
     body = "\n".join(parts)
     return (f"<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'><title>RockSupport report – "

@@ -79,6 +79,13 @@ def test_report_is_self_contained_and_highlights_findings():
     assert page.count("<span class='badge'>outside all cones</span>") == len(a.bolts_outside_all_cones)
     for s in r.sets:
         assert f"{s.dip_deg:.1f}/{s.dip_direction_deg:05.1f}" in page
+    # each bolt row ends with the ids of the sets and planes its bar crosses
+    rows = re.findall(r"<tr class=\"[a-z]*\">(<td class=\"l\">\d+.*?)</tr>", page)
+    assert len(rows) == len(r.bolts)
+    for b, row in zip(r.bolts, rows):
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", row)
+        assert cells[-1] == (", ".join(map(str, b.crossed_plane_ids)) or "–"), b.id
+        assert cells[-2] == (", ".join(map(str, b.crossed_set_ids)) or "–"), b.id
     assert "joint_sets" in page and "1.250" in page  # timings
 
 
