@@ -38,6 +38,22 @@ def test_scene_passes_every_validator(scene):
     assert validation_errors(scene, include_warnings=True) == []
 
 
+def test_the_validators_are_loaded_and_catch_a_bad_stage(tmp_path):
+    """Guards the zero-error checks against passing vacuously: every registered validator
+    (usd-core's ~30, including the usdz package ones) is run and they do report errors."""
+    from pxr import UsdValidation
+
+    names = {v.GetMetadata().name for v in UsdValidation.ValidationRegistry().GetOrLoadAllValidators()}
+    assert len(names) >= 20 and {"usdUtilsValidators:UsdzPackageValidator",
+                                 "usdGeomValidators:StageMetadataChecker"} <= names
+    bad = tmp_path / "bad.usda"
+    s = Usd.Stage.CreateNew(str(bad))
+    UsdGeom.Xform.Define(s, "/World")  # no metersPerUnit, upAxis or defaultPrim
+    s.GetRootLayer().Save()
+    errs = validation_errors(bad)
+    assert any("MetersPerUnit" in e for e in errs) and any("DefaultPrim" in e for e in errs)
+
+
 def test_layout_and_metadata(scene, result):
     stage = Usd.Stage.Open(str(scene))
     assert Sdf.FileFormat.FindByExtension("usdc") == stage.GetRootLayer().GetFileFormat()
@@ -61,6 +77,8 @@ def test_layout_and_metadata(scene, result):
     for s in result.sets:
         sp = stage.GetPrimAtPath(f"/World/Sets/Set_{s.id:02d}")
         assert sp and sp.GetAttribute("rocksupport:fisherK").Get() == s.fisher_k
+        assert sp.GetAttribute("rocksupport:dipDeg").Get() == s.dip_deg
+        assert sp.GetAttribute("rocksupport:dipDirectionDeg").Get() == s.dip_direction_deg
     for p in result.planes:
         prim = stage.GetPrimAtPath(f"/World/Sets/Set_{p.set_id:02d}/Plane_{p.id:04d}")
         mesh = UsdGeom.Mesh(prim)
@@ -68,6 +86,12 @@ def test_layout_and_metadata(scene, result):
         assert list(mesh.GetFaceVertexCountsAttr().Get()) == [len(p.outline)]
         assert mesh.GetExtentAttr().Get() is not None
         assert prim.GetAttribute("rocksupport:areaM2").GetDocumentation().endswith("(m^2)")
+        T = Sdf.ValueTypeNames
+        for name, kind, unit in (("dipDeg", T.Double, "degrees"), ("dipDirectionDeg", T.Double, "degrees"),
+                                 ("areaM2", T.Double, "m^2"), ("pointCount", T.Int, "count"), ("setId", T.Int, "")):
+            a = prim.GetAttribute("rocksupport:" + name)
+            assert a.GetTypeName() == kind and unit in a.GetDocumentation(), name
+        assert prim.GetAttribute("rocksupport:setId").Get() == p.set_id
         mat = pxr.UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
         shader = pxr.UsdShade.Shader(mat.GetSurfaceOutput().GetConnectedSource()[0])
         assert shader.GetIdAttr().Get() == "UsdPreviewSurface"
@@ -79,6 +103,13 @@ def test_layout_and_metadata(scene, result):
         assert [o.GetOpType() for o in ops] == [UsdGeom.XformOp.TypeTranslate, UsdGeom.XformOp.TypeOrient]
         assert all(o.GetPrecision() == UsdGeom.XformOp.PrecisionDouble for o in ops)
         assert prim.GetAttribute("rocksupport:insideCone").Get() == bool(b.inside_cone_set_ids)
+        for name in ("collar", "head"):
+            assert prim.GetAttribute("rocksupport:" + name).GetTypeName() == Sdf.ValueTypeNames.Double3
+        for name in ("exposedLengthM", "trendDeg", "plungeDeg") + (("roofDeviationDeg",) if b.roof_deviation_deg
+                                                                     is not None else ()):
+            assert prim.GetAttribute("rocksupport:" + name).GetTypeName() == Sdf.ValueTypeNames.Double, name
+        assert prim.GetAttribute("rocksupport:status").Get() == b.status
+        assert cyl.GetHeightAttr().Get() == pytest.approx(b.length_m or result.assessment.bolt_length_m)
         targets = prim.GetRelationship("rocksupport:crossedPlanes").GetTargets()
         crossed = [stage.GetPrimAtPath(t).GetAttribute("rocksupport:planeId").Get() for t in targets]
         assert crossed == b.crossed_plane_ids
