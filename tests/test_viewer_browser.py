@@ -19,6 +19,8 @@ CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
         "--disable-sync", "--no-first-run"]
 W, H = 1200, 800
+# viser's page also holds a 0x0 helper canvas: wait for the scene's, sized to the viewport
+SCENE_CANVAS = "Array.from(document.querySelectorAll('canvas')).some(c => c.width > 0 && c.height > 0)"
 
 
 def wait_until(cond, timeout=15.0, what="condition"):
@@ -59,8 +61,7 @@ class Session:
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.goto(f"http://127.0.0.1:{self.app.port}/")
         self.client = wait_until(lambda: next(iter(self.app.server.get_clients().values()), None), 30, "client")
-        self.page.wait_for_selector("canvas", timeout=30_000)
-        wait_until(lambda: self.page.evaluate("document.querySelectorAll('canvas').length > 0"), 10, "canvas")
+        wait_until(lambda: self.page.evaluate(SCENE_CANVAS), 30, "a sized scene canvas")
 
     def local(self, p):
         return np.asarray(p, dtype=np.float64) + OFFSET - self.model.origin
@@ -296,7 +297,7 @@ def test_static_html_opens_from_file(browser, result, tmp_path):
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(out.as_uri())
-    page.wait_for_selector("canvas", timeout=30_000)
+    wait_until(lambda: page.evaluate(SCENE_CANVAS), 30, "a sized scene canvas")
     time.sleep(3)
     from io import BytesIO
 

@@ -65,7 +65,8 @@ class XRServer:
         self.model, self.app = model, app
         self.folder = folder
         self.clients: set = set()
-        self.moves = 0
+        self.moves = 0  # move messages handled
+        self.gestures = 0  # grab gestures finished (phase "end")
         self.selected: int | None = None
         self._lock = threading.Lock()
         self._glb: bytes | None = None
@@ -198,9 +199,10 @@ class XRServer:
             p = np.asarray(msg["point"], dtype=np.float64).reshape(3)
             if phase == "start":
                 self.model.begin_gesture()
+            self.model.move_bolt(bid, p, snap=True, record=False)
             with self._lock:
                 self.moves += 1
-            self.model.move_bolt(bid, p, snap=True, record=False)
+                self.gestures += phase == "end"
         else:
             raise ValueError(f"unknown message type {kind!r}")
 

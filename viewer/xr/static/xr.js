@@ -132,8 +132,15 @@ function controllerRay(ctrl) {
 function hitBolt(rc) { const hits = rc.intersectObjects([...boltMeshes.values()], false);
   return hits.length ? hits[0] : null; }
 
+xr.controllers = [];
+// tests and debugging: world pose of controller i and the bolt its ray hits (or null)
+xr.controllerPose = (i) => { const c = xr.controllers[i]; c.updateMatrixWorld(true);
+  const p = new THREE.Vector3(), q = new THREE.Quaternion(), s = new THREE.Vector3();
+  c.matrixWorld.decompose(p, q, s); return { position: p.toArray(), quaternion: q.toArray() }; };
+xr.rayHit = (i) => { const h = hitBolt(controllerRay(xr.controllers[i])); return h ? h.object.userData.id : null; };
 for (let i = 0; i < 2; i++) {
   const ctrl = renderer.xr.getController(i);
+  xr.controllers.push(ctrl);
   const line = new THREE.Line(rayGeom, new THREE.LineBasicMaterial({ color: 0xffff00 })); line.scale.z = 8;
   ctrl.add(line);
   if (i === 0) { ctrl.add(panel); panel.position.set(0, 0.12, -0.1); }
