@@ -273,3 +273,30 @@ def test_watch_deadline_is_honoured(env):
     assert e.value.code == grpc.StatusCode.DEADLINE_EXCEEDED and time.perf_counter() - t0 < 3
     c.cancel(job.job_id)
     assert state(c.wait(job.job_id, timeout=30)) == "CANCELLED"
+
+
+def test_viewer_server_path_fetches_and_evaluates_through_the_service(env, two_jobs, tmp_path):
+    """`rocksupport view --server --job`: artefacts come from FetchArtifact, every what-if
+    edit from EvaluateLayout, with the same answer as the in-process assessment."""
+    import argparse
+    import dataclasses
+
+    from compute.assessment import assess
+    from viewer import cli
+
+    p = argparse.ArgumentParser()
+    cli.configure(p)
+    job_id = two_jobs["a"]
+    model, info = cli.build(p.parse_args(["--server", env["srv"].target, "--job", job_id,
+                                          "--cache", str(tmp_path / "cache"), "--cone-half-angle", "25"]))
+    names = {a.name for a in env["c"].artifacts(job_id)}
+    assert {q.name for q in (tmp_path / "cache").iterdir()} == names
+    r = env["c"].result(job_id)
+    moved = [dataclasses.replace(b, axis=[0.3, 0.0, 0.954]) for b in r.bolts]
+    moved[0] = dataclasses.replace(moved[0], status="removed")
+    remote = model.evaluate_fn(model.sets, model.planes, moved, model.config)
+    local = assess(model.sets, model.planes, moved, model.config)
+    assert _adict(remote.assessment) == _adict(local.assessment)
+    assert remote.per_bolt.keys() == local.per_bolt.keys() and r.bolts[0].id not in remote.per_bolt
+    for k, o in local.per_bolt.items():
+        assert dataclasses.asdict(remote.per_bolt[k]) == dataclasses.asdict(o), k

@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Callable, Iterator
 
+import numpy as np
+
 CHUNK = 1 << 20
 TERMINAL = ("DONE", "FAILED", "CANCELLED")
 
@@ -374,3 +376,67 @@ def main(args: argparse.Namespace) -> int:
     from rocksupport.v1 import service_pb2 as spb
 
     return 0 if spb.JobState.Name(final.state) == "DONE" else 1
+
+
+# ---- one-call helpers (the viewer's `rocksupport view --server HOST:PORT --job ID`) ---
+def _token() -> str | None:
+    return os.environ.get("ROCKSUPPORT_TOKEN") or None
+
+
+_clients: dict[str, Client] = {}
+
+
+def _client(server: str) -> Client:
+    """One cached channel per server (EvaluateLayout is called on every edit)."""
+    c = _clients.get(server)
+    if c is None:
+        c = _clients[server] = Client(server, token=_token())
+    return c
+
+
+def fetch_artifacts(server: str, job_id: str, dest: str | Path) -> list[Path]:
+    """Download every artefact of a finished job into ``dest``; InputError if the job is
+    unknown, not finished or the server unreachable."""
+    from compute.errors import InputError
+
+    try:
+        return _client(server).fetch_all(job_id, dest)
+    except ServiceError as e:
+        raise InputError(f"--server {server} --job {job_id}: {e}") from None
+
+
+def evaluate_layout(server: str, job_id: str, bolts: list, config=None):
+    """The viewer's evaluator over the server: ``bolts`` assessed on the job's sets and
+    planes with ``config`` (AssessmentConfig) -> compute.assessment AssessmentOutcome."""
+    from compute.assessment.outcome import AssessmentOutcome, BoltOutcome
+
+    kw = {}
+    if config is not None:
+        kw = {k: getattr(config, k) for k in ("cone_half_angle_deg", "bolt_length_m", "persistence_margin_m")}
+    c = _client(server)
+    active = [b for b in bolts if getattr(b, "status", "") != "removed"]
+    got, assessment, _ = c.evaluate_layout(job_id, active, **kw)
+    psi = _cone_angles(c, job_id, got)
+    per_bolt = {b.id: BoltOutcome(bolt_id=b.id, crossed_plane_ids=list(b.crossed_plane_ids or []),
+                                  crossed_set_ids=list(b.crossed_set_ids or []),
+                                  inside_cone_set_ids=list(b.inside_cone_set_ids or []), psi_deg=psi[b.id])
+                for b in got}
+    return AssessmentOutcome(assessment=assessment, per_bolt=per_bolt)
+
+
+_sets: dict[tuple[str, str], list] = {}
+
+
+def _cone_angles(c: Client, job_id: str, bolts: list) -> dict[int, dict[int, float]]:
+    """psi (deg) of each bolt to each of the job's set poles, as the assessment defines it
+    (the server answers only the lists; the angles are cheap here)."""
+    from compute.assessment.core import cone_angles
+    from compute.assessment.geometry import bolt_arrays, set_arrays
+
+    key = (c.target, job_id)
+    if key not in _sets:
+        _sets[key] = list(c.result(job_id).sets or [])
+    sa = set_arrays(_sets[key])
+    psi = cone_angles(bolt_arrays(bolts, np.zeros(3), 1.0), sa)
+    ids = sa.ids.tolist()
+    return {b.id: {s: round(float(psi[i, j]), 6) for j, s in enumerate(ids)} for i, b in enumerate(bolts)}
