@@ -256,25 +256,25 @@ def write_stage(result: Result, path: str | os.PathLike) -> None:
 
 def write_georef(scene_path: str | os.PathLike, path: str | os.PathLike, offset) -> None:
     """A small .usda whose /World references ``scene_path`` under a double-precision
-    translate by ``offset`` (m), so tools see mine coordinates."""
+    translate by ``offset`` (m), so tools see mine coordinates. Authored as a bare layer
+    (Sdf), so the referenced scene is not opened or composed while writing."""
     path = Path(path)
     off = np.asarray(offset, dtype=np.float64).reshape(3)
     rel = os.path.relpath(Path(scene_path).resolve(), path.resolve().parent)
     rel = rel if rel.startswith(".") else "./" + rel
-    tmp = temp_sibling(path)  # authored in place so the relative reference resolves
-    try:
-        stage = Usd.Stage.CreateNew(str(tmp))
-        init_layer_metadata(stage, np.zeros(3), {"georeferenced": True, "inputFrameOffset": Gf.Vec3d(*off.tolist())})
-        world = UsdGeom.Xform.Define(stage, schema.WORLD)
-        stage.SetDefaultPrim(world.GetPrim())
-        world.GetPrim().GetReferences().AddReference(rel)
-        world.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*off.tolist()))
-        stage.GetRootLayer().Save()
-        del stage
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    reloaded = Sdf.Layer.Find(str(path))
-    if reloaded is not None:
-        reloaded.Reload(force=True)
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    root = layer.pseudoRoot
+    root.SetInfo(UsdGeom.Tokens.metersPerUnit, 1.0)
+    root.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.z)
+    layer.customLayerData = {schema.LAYER_KEY: {
+        "resultsSchema": SCHEMA, "frameOffset": Gf.Vec3d(0.0, 0.0, 0.0), "writer": "rocksupport usd_export",
+        "georeferenced": True, "inputFrameOffset": Gf.Vec3d(*off.tolist())}}
+    layer.documentation = "RockSupport georeferenced wrapper: /World of the scene under a translate to mine coordinates"
+    world = Sdf.PrimSpec(layer, schema.WORLD.lstrip("/"), Sdf.SpecifierDef, "Xform")
+    layer.defaultPrim = world.name
+    world.referenceList.Prepend(Sdf.Reference(rel))
+    op = Sdf.AttributeSpec(world, "xformOp:translate", Sdf.ValueTypeNames.Double3)
+    op.default = Gf.Vec3d(*off.tolist())
+    order = Sdf.AttributeSpec(world, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, variability=Sdf.VariabilityUniform)
+    order.default = Vt.TokenArray(["xformOp:translate"])
+    save_layer_atomic(layer, path)
