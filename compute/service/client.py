@@ -313,18 +313,25 @@ def parse_options(items: list[str]) -> dict:
 
 
 class ProgressBar:
-    """A tqdm bar over the whole job (0..100 %) labelled with the current stage."""
+    """A tqdm bar over the whole job (0..100 %) labelled with the current stage; where
+    stderr is not a terminal (CI logs), one plain line per stage instead."""
 
     def __init__(self, enabled: bool = True):
         from tqdm import tqdm
 
+        self.tty = sys.stderr.isatty()
+        self.enabled, self.stage = enabled, None
         self.bar = tqdm(total=100, unit="%", bar_format="{l_bar}{bar}| {n:.0f}% [{elapsed}]",
-                        disable=not enabled, file=sys.stderr)
+                        disable=not (enabled and self.tty), file=sys.stderr)
 
     def __call__(self, ev) -> None:
-        self.bar.set_description_str(f"{ev.stage or 'queued':>12}")
-        self.bar.n = round(100 * ev.progress, 1)
-        self.bar.refresh()
+        if self.tty:
+            self.bar.set_description_str(f"{ev.stage or 'queued':>12}")
+            self.bar.n = round(100 * ev.progress, 1)
+            self.bar.refresh()
+        elif self.enabled and ev.stage and ev.stage != self.stage:
+            self.stage = ev.stage
+            print(f"  [{100 * ev.progress:3.0f}%] {ev.stage}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         self.bar.close()

@@ -16,12 +16,14 @@ from pathlib import Path
 
 class ServerProcess:
     def __init__(self, data_dir: str | Path, *args: str, host: str = "127.0.0.1", jobs: int = 1,
-                 env: dict | None = None, log: str | Path | None = None, start_timeout_s: float = 180.0):
+                 env: dict | None = None, log: str | Path | None = None, start_timeout_s: float = 180.0,
+                 new_session: bool = False):
         self.data_dir = Path(data_dir)
         self.host, self.jobs, self.args = host, jobs, list(args)
         self.env = {**os.environ, **(env or {})}
         self.log_path = Path(log) if log else self.data_dir.parent / f"{self.data_dir.name}.server.log"
         self.start_timeout_s = start_timeout_s
+        self.new_session = new_session  # own process group: a terminal's Ctrl-C reaches only the caller
         self.proc: subprocess.Popen | None = None
         self.port: int | None = None
 
@@ -38,7 +40,7 @@ class ServerProcess:
                *self.args]
         self._log = open(self.log_path, "ab")
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=self.env,
-                                     stdin=subprocess.DEVNULL)
+                                     stdin=subprocess.DEVNULL, start_new_session=self.new_session)
         deadline = time.monotonic() + self.start_timeout_s
         while not port_file.exists():
             if self.proc.poll() is not None:
