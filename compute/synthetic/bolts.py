@@ -17,6 +17,7 @@ from compute.synthetic.mesh import Part, cylinder, frame_of, tube
 BAR_D = 0.022
 PLATE_R = 0.075
 REFLECT_STEEL = 0.35
+NUT_H = 0.02  # M22 hex nut height
 
 
 def layout(rng, cfg, prof: Profile) -> list[tuple[float, float]]:
@@ -24,7 +25,7 @@ def layout(rng, cfg, prof: Profile) -> list[tuple[float, float]]:
     s_from, s_to = cfg.bolted_range()
     along, across = cfg.bolt_spacing_m
     t_crown = prof.wall_len + prof.arc_len / 2
-    t_lo = prof.wall_len + 0.25 if not cfg.wall_bolts else prof.wall_len - 1.0
+    t_lo = prof.wall_len + 0.25 if not cfg.wall_bolts else prof.wall_len - cfg.wall_bolt_reach_m
     t_hi = prof.total_len - (t_lo)
     out = []
     s = s_from
@@ -118,7 +119,7 @@ def build_bolts(rng, cfg, frame: DriveFrame, prof: Profile, rock_caster) -> tupl
         pc = collar - axis * gap
         pv, pt = plate_mesh(pc, pn, kind, dome)
         nut0 = pc - axis * dome
-        nut1 = nut0 - axis * 0.028
+        nut1 = nut0 - axis * NUT_H
         nv_, nt_ = tube(np.stack([nut0, nut1]), 0.018, n_around=6)
         bv, bt = cylinder(collar + axis * 0.05, head, BAR_D / 2, n_around=14)
         parts.append(Part.uniform(bv, bt, "bolt", REFLECT_STEEL, bolt_id=bid))

@@ -93,6 +93,7 @@ class SimConfig:
     missing_bolt_p: float = 0.06
     extra_bolt_p: float = 0.05
     wall_bolts: bool = True
+    wall_bolt_reach_m: float = 1.0  # wall bolts go this far below the springline (along the wall)
     distractors: bool = True
     # scanner
     stations: int = 2
@@ -116,8 +117,9 @@ class SimConfig:
     def paper(cls, seed: int = 0, **overrides) -> "SimConfig":
         """Paper-sized: ~20 M raw points, ~100 bolts, six sets, 40 m drive, 4 stations."""
         base = dict(seed=seed, name="paper", length_m=40.0, width_m=5.2, height_m=4.8,
-                    wall_height_m=3.1, stations=4, angular_step_deg=0.1, bolted_from_m=2.0,
-                    bolted_to_m=37.5, bolt_spacing_m=(1.45, 1.35), mesh_res_m=0.025)
+                    wall_height_m=3.1, stations=4, angular_step_deg=0.095, bolted_from_m=2.0,
+                    bolted_to_m=34.0, bolt_spacing_m=(1.5, 1.5), wall_bolt_reach_m=0.5,
+                    mesh_res_m=0.025)
         base.update(overrides)
         return cls(**base).validated()
 
