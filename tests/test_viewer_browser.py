@@ -138,18 +138,44 @@ def test_page_loads_with_all_panels_and_renders(session):
     assert not session.errors
 
 
-def test_clicking_a_bolt_selects_it(session):
+def test_clicking_a_bolt_selects_it(session, browser):
+    # a second browser joins the same session (a review meeting): it sees the selection
+    watcher = browser.new_page(viewport={"width": 900, "height": 600})
+    watcher.goto(f"http://127.0.0.1:{session.app.port}/")
+    wait_until(lambda: len(session.app.server.get_clients()) == 2, 30, "second client")
+    watcher.get_by_role("tab", name="Design").click()
+    watcher.get_by_text("click a bolt to select it").wait_for(timeout=15_000)
     target = session.view_bolt_side(3)
     x, y = session.project(target)
     assert 0 < x < W * 0.6 and 0 < y < H
     session.page.mouse.click(x, y)
     wait_until(lambda: session.app.view.selected == 3, 10, "selection of bolt 3")
     assert "bolt 3" in session.app.gui.selection.content
+    watcher.get_by_text("bolt 3 (asBuilt)").wait_for(timeout=10_000)
+    watcher.close()
     assert session.app.view.gizmo is not None and session.app.view.gizmo.visible
     # the crossed planes of a selected bolt are highlighted
     session.app.select_bolt(0)
     assert session.model.bolt(0).crossed_plane_ids == [0]
     assert session.app.view.highlight is not None
+
+
+def test_walk_mode_keyboard_keeps_eye_height(session):
+    s, nav = session, session.app.nav
+    s.app.gui.nav_mode.value = "walk"
+    along = nav.presets()["along the drive"]
+    s.look(along["position"], along["look_at"])
+    p0 = np.asarray(s.client.camera.position, dtype=np.float64)
+    s.page.mouse.move(W * 0.3, H * 0.5)
+    s.page.keyboard.down("w")  # viser's keyboard camera movement: W forward
+    time.sleep(1.5)
+    s.page.keyboard.up("w")
+    time.sleep(0.5)
+    p1 = np.asarray(s.client.camera.position, dtype=np.float64)
+    d = nav.surface.drive_dir
+    assert abs((p1 - p0) @ d) > 0.3  # walked along the drive
+    wait_until(lambda: abs(s.client.camera.position[2] - nav.eye_at(*s.client.camera.position[:2])) < 0.06,
+               5, "eye height kept above the floor")
 
 
 def _gizmo_frame(s, bid):

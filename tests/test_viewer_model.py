@@ -198,3 +198,32 @@ def test_result_folder_loads(result, tmp_path):
     result.points.save(tmp_path / "points.ply")
     r = load_result(tmp_path)
     assert len(r.points) == len(result.points) and len(r.bolts) == len(result.bolts)
+
+
+def test_navigation_poses_and_minimap(model):
+    from viewer.navigation import Navigator, minimap
+
+    nav = Navigator(model)
+    s = model.surface
+    for name, pose in nav.presets().items():
+        assert np.all(np.isfinite(pose["position"])) and np.linalg.norm(np.subtract(pose["look_at"], pose["position"])) > 0.5, name
+    up = nav.presets()["look up at the back"]
+    assert up["look_at"][2] - up["position"][2] > 2.0  # looking up at the back
+    assert up["position"][2] == pytest.approx(s.floor_z(*up["position"][:2]) + nav.eye)
+    for bid in (0, 5):  # a back bolt and the east-wall bolt
+        pose = nav.bolt_pose(bid)
+        head = model.to_scene(model.bolt(bid).head)
+        assert np.allclose(pose["look_at"], head)
+        p = np.asarray(pose["position"])
+        assert p[2] == pytest.approx(s.floor_z(p[0], p[1]) + nav.eye)  # standing, at eye height
+        view = unit(head - p)
+        assert axial_angle_deg(view, model.bolt(bid).axis) > 30  # the bar seen from the side, not end-on
+    plane = model.planes[0]
+    pp = nav.plane_pose(plane.id)
+    assert np.allclose(pp["look_at"], model.to_scene(plane.centroid))
+    img = minimap(model, model.surface.xyz.astype(np.float32), [(np.array(up["position"]), np.array(up["look_at"]))],
+                  selected=0)
+    assert img.shape == (220, 220, 3) and img.dtype == np.uint8
+    assert (img.reshape(-1, 3) == (80, 160, 255)).all(axis=1).sum() > 10  # the user's position is drawn
+    from viewer import colors
+    assert (img.reshape(-1, 3) == colors.SELECTED).all(axis=1).sum() > 5  # the selected bolt

@@ -83,6 +83,9 @@ class ViewerApp:
             G.plane_labels = g.add_checkbox("plane labels", False)
             with g.add_folder("navigation"):
                 G.nav_mode = g.add_dropdown("mode", ("orbit", "walk", "fly"), initial_value="orbit")
+                g.add_html("<div style='font-size:0.75em'>mouse: drag to look/orbit, wheel to dolly; keys: "
+                           "W/S forward/back, A/D sideways, Q/E down/up, arrows turn. Walk keeps the eye "
+                           f"{self.nav.eye:.1f} m above the floor; the buttons step by the slider's distance.</div>")
                 G.speed = g.add_slider("step (m)", 0.1, 5.0, 0.1, 1.0)
                 G.steps = g.add_button_group("move", ("◀ turn", "▲ forward", "▼ back", "turn ▶"))
                 G.presets = g.add_button_group("view", ("look up at the back", "along the drive", "reset"))
@@ -142,7 +145,7 @@ class ViewerApp:
                   (colors.STATUS_COLOURS["outside"], "outside all cones"),
                   (colors.STATUS_COLOURS["short"], "short protrusion"), (colors.SELECTED, "selected")]
             return "<div style='font-size:0.8em'>" + "".join(
-                f"<span style='color:{colors.hex_colour(c)}'>&#9632;</span> {t}&nbsp; " for c, t in sw) + "</div>"
+                f"<span style='color:{colors.hex_colour(c)};-webkit-text-stroke:0.5px #555'>&#9632;</span> {t}&nbsp; " for c, t in sw) + "</div>"
         lo, hi, unit = (0, 30, "cm") if mode == "exposed length" else (0, 40, "°")
         return (f"<div style='font-size:0.8em'>{mode}<div style='height:10px;background:{colors.gradient_css()}'></div>"
                 f"<span>{lo} {unit}</span><span style='float:right'>{hi} {unit}</span></div>")

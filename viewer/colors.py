@@ -11,7 +11,8 @@ SET_PALETTE = np.array([
 NO_SET = np.array((150, 150, 150), dtype=np.uint8)
 CLASS_COLOURS = {"rock": (150, 150, 150), "set": (120, 160, 210), "plane": (70, 110, 200), "bolt": (255, 200, 0)}
 STATUS_COLOURS = {"inside": (40, 190, 80), "outside": (220, 40, 40), "short": (255, 150, 0)}
-SELECTED = (255, 255, 255)
+SELECTED = (255, 230, 0)  # the selected bolt; its crossed planes are highlighted in HIGHLIGHT
+HIGHLIGHT = (255, 255, 0)
 COLORMAP = "viridis"
 
 

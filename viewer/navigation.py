@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import colors
 from .design import DesignModel
 
 EYE_HEIGHT_M = 1.7
@@ -36,12 +37,17 @@ class Navigator:
                           look_at=c, up=(0, 0, 1)),
         }
 
-    def bolt_pose(self, bolt_id: int) -> dict:
+    def bolt_pose(self, bolt_id: int, offset_m: float = 2.5) -> dict:
+        """Stand on the drive's centre line at eye height, ``offset_m`` along the drive from
+        the bolt (towards the middle of the drive), and look at its exposed end: the bar is
+        seen from the side, not end-on."""
         b = self.model.bolt(bolt_id)
+        s, d = self.surface, self.surface.drive_dir
         head = self.model.to_scene(b.head)
-        axis = np.asarray(b.axis)
-        pos = head - axis * 2.5
-        pos[2] = max(pos[2], self.surface.floor_z(pos[0], pos[1]) + 0.5)
+        t = float(np.dot(head - s.centre, d))
+        t += -offset_m if t > 0 else offset_m
+        pos = s.centre + d * t
+        pos[2] = self.eye_at(pos[0], pos[1])
         return dict(position=pos, look_at=head, up=(0, 0, 1))
 
     def plane_pose(self, plane_id: int) -> dict:
@@ -94,7 +100,7 @@ class Navigator:
 def minimap(model: DesignModel, cloud_xyz: np.ndarray, cameras: list[np.ndarray], size: int = 220,
             selected: int | None = None) -> np.ndarray:
     """Plan view (H, W, 3) uint8: cloud density, bolts (green inside / red outside a cone,
-    white selected) and each client's camera (blue dot with a view tick)."""
+    yellow selected) and each client's camera (blue dot with a view tick)."""
     lo, hi = cloud_xyz[:, :2].min(axis=0) - 1.0, cloud_xyz[:, :2].max(axis=0) + 1.0
     scale = (size - 1) / float(max(hi - lo))
     def px(xy):
@@ -113,7 +119,7 @@ def minimap(model: DesignModel, cloud_xyz: np.ndarray, cameras: list[np.ndarray]
         img[max(iy - r, 0):iy + r + 1, max(ix - r, 0):ix + r + 1] = col
     for b in model.active():
         bx, by = px(model.to_scene(b.collar))
-        col = (255, 255, 255) if b.id == selected else ((40, 200, 80) if b.inside_cone_set_ids else (230, 40, 40))
+        col = colors.SELECTED if b.id == selected else ((40, 200, 80) if b.inside_cone_set_ids else (230, 40, 40))
         dot(int(bx[0]), int(by[0]), col, 2)
     for cam in cameras:
         pos, look = cam

@@ -114,7 +114,7 @@ class SceneView:
         if planes:
             v, f = planes_mesh(planes, self.model.origin)
             self.highlight = self.scene.add_mesh_simple(
-                "/highlight", v, f, color=(255, 255, 0), opacity=0.85, side="double")
+                "/highlight", v, f, color=colors.HIGHLIGHT, opacity=0.85, side="double")
 
     # ---- bolts -----------------------------------------------------------------------
     def bolt_transforms(self, bolts):

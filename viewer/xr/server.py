@@ -154,14 +154,17 @@ class XRServer:
                             "trend": round(b.trend_deg), "plunge": round(b.plunge_deg)})
             c = m.counts()
             start_bolt = self.selected if self.selected is not None else (bolts[0].id if bolts else None)
-            stand = m.surface.centre.copy()
+            # stand on the floor of the drive's centre line, level with the start bolt
+            srf = m.surface
+            stand, look = srf.centre.copy(), srf.centre.copy()
             if start_bolt is not None:
-                stand = m.to_scene(m.bolt(start_bolt).head)
-            stand[2] = m.surface.floor_z(stand[0], stand[1])
+                look = m.to_scene(m.bolt(start_bolt).head)
+                stand = srf.centre + srf.drive_dir * float(np.dot(look - srf.centre, srf.drive_dir))
+            stand[2] = srf.floor_z(stand[0], stand[1])
             return {"type": "state", "bolts": out, "selected": self.selected, "moves": self.moves,
                     "counts": {"bolts": c.bolts, "outside_all_cones": c.outside_all_cones,
                                "unsupported_set_ids": c.unsupported_set_ids},
-                    "stand": stand.round(3).tolist(), "glb_offset": self.glb_offset, "eval_ms": round(m.eval_ms, 2)}
+                    "stand": stand.round(3).tolist(), "look": look.round(3).tolist(), "glb_offset": self.glb_offset, "eval_ms": round(m.eval_ms, 2)}
 
     def _broadcast(self, msg: dict) -> None:
         text = json.dumps(msg)

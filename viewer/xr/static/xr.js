@@ -56,6 +56,12 @@ function applyState(s) {
   if (!placed) {        // stand on the floor below the first (or selected) bolt
     world.position.set(-s.stand[0], -s.stand[2], s.stand[1]);
     placed = true;
+    world.updateMatrixWorld(true);
+    const look = toWorld(s.look);       // desktop view: eye height, facing the start bolt
+    camera.position.set(0, 1.7, 0);
+    controls.target.copy(look);
+    camera.position.add(new THREE.Vector3(-look.x, 0, -look.z).setLength(0.01));
+    controls.update(); placeGlb();
   }
   world.updateMatrixWorld(true);
   const seen = new Set();
@@ -117,7 +123,15 @@ const panel = new THREE.Mesh(new THREE.PlaneGeometry(0.4, 0.15), new THREE.MeshB
 function drawPanel(text) {
   const ctx = panelCanvas.getContext('2d'); ctx.fillStyle = 'rgba(0,0,0,0.75)'; ctx.fillRect(0, 0, 512, 192);
   ctx.fillStyle = '#fff'; ctx.font = '22px sans-serif';
-  text.split('\n').forEach((line, i) => ctx.fillText(line.slice(0, 44), 10, 32 + i * 30)); panelTex.needsUpdate = true;
+  const lines = [];
+  for (const para of text.split('\n')) {   // wrap at the panel's width
+    let cur = '';
+    for (const w of para.split(' ')) {
+      if (cur && ctx.measureText(cur + ' ' + w).width > 492) { lines.push(cur); cur = w; } else cur = cur ? cur + ' ' + w : w;
+    }
+    lines.push(cur);
+  }
+  lines.slice(0, 6).forEach((line, i) => ctx.fillText(line, 10, 28 + i * 30)); panelTex.needsUpdate = true;
 }
 
 // ---- controllers: ray select, grab-and-move on the rock, thumbstick fly, squeeze teleport ----
