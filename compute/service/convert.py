@@ -45,66 +45,89 @@ def _cast(fd, value):
     return cast(value)
 
 
+# How each field of a (dataclass, message) pair converts, worked out once per pair
+_MAP, _REP_VEC3, _REP_MSG, _VEC, _MSG, _REP_SCALAR, _SCALAR = range(7)
+_PLANS: dict[tuple[type, str], list] = {}
+
+
+def _plan(cls, desc) -> list[tuple[str, int, Any]]:
+    """[(field name, kind, extra)] for the fields ``cls`` and message ``desc`` share."""
+    key = (cls, desc.full_name)
+    plan = _PLANS.get(key)
+    if plan is None:
+        plan = []
+        fields = desc.fields_by_name
+        for f in dataclasses.fields(cls):
+            fd = fields.get(f.name)
+            if fd is None:
+                continue
+            mt = fd.message_type
+            if mt is not None and mt.GetOptions().map_entry:
+                plan.append((f.name, _MAP, mt.fields_by_name["value"]))
+            elif mt is not None and fd.is_repeated:
+                plan.append((f.name, _REP_VEC3, None) if mt.full_name == _VEC3
+                            else (f.name, _REP_MSG, _BY_MSG[mt.full_name]))
+            elif mt is not None:
+                plan.append((f.name, _VEC, None) if mt.full_name == _VEC3
+                            else (f.name, _MSG, _BY_MSG[mt.full_name]))
+            elif fd.is_repeated:
+                plan.append((f.name, _REP_SCALAR, fd))
+            else:
+                plan.append((f.name, _SCALAR, fd))
+        _PLANS[key] = plan
+    return plan
+
+
 def _fill(obj, msg) -> Any:
     """Copy dataclass ``obj`` into protobuf ``msg`` (same field names)."""
-    fields = msg.DESCRIPTOR.fields_by_name
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        fd = fields.get(f.name)
-        if v is None or fd is None:
+    for name, kind, x in _plan(type(obj), msg.DESCRIPTOR):
+        v = getattr(obj, name)
+        if v is None:
             continue
-        mt = fd.message_type
-        if mt is not None and mt.GetOptions().map_entry:
-            vfd = mt.fields_by_name["value"]
-            getattr(msg, f.name).update({str(k): _cast(vfd, x) for k, x in v.items()})
-        elif mt is not None and fd.is_repeated:
-            target = getattr(msg, f.name)
-            if mt.full_name == _VEC3:
-                target.extend(vec3(p) for p in v)
-            else:
-                for item in v:
-                    _fill(item, target.add())
-        elif mt is not None:
-            if mt.full_name == _VEC3:
-                getattr(msg, f.name).CopyFrom(vec3(v))
-            else:
-                _fill(v, getattr(msg, f.name))
-        elif fd.is_repeated:
-            getattr(msg, f.name).extend(_cast(fd, x) for x in v)
-        else:
+        if kind == _VEC:
+            t = getattr(msg, name)
+            t.SetInParent()  # present even when (0, 0, 0)
+            t.x, t.y, t.z = (float(c) for c in v)
+        elif kind == _SCALAR:
             if isinstance(v, float) and not math.isfinite(v):
                 continue  # JSON drops non-finite values; do the same (unset)
-            setattr(msg, f.name, _cast(fd, v))
+            setattr(msg, name, _cast(x, v))
+        elif kind == _REP_SCALAR:
+            getattr(msg, name).extend(_cast(x, i) for i in v)
+        elif kind == _REP_VEC3:
+            getattr(msg, name).extend(vec3(p) for p in v)
+        elif kind == _REP_MSG:
+            target = getattr(msg, name)
+            for item in v:
+                _fill(item, target.add())
+        elif kind == _MSG:
+            _fill(v, getattr(msg, name))
+        else:  # _MAP
+            getattr(msg, name).update({str(k): _cast(x, i) for k, i in v.items()})
     return msg
 
 
 def _read(cls, msg):
     """Build dataclass ``cls`` from protobuf ``msg``."""
-    fields = msg.DESCRIPTOR.fields_by_name
     kw = {}
-    for f in dataclasses.fields(cls):
-        fd = fields.get(f.name)
-        if fd is None:
-            continue
-        mt = fd.message_type
-        if mt is not None and mt.GetOptions().map_entry:
-            kw[f.name] = dict(getattr(msg, f.name))
-        elif mt is not None and fd.is_repeated:
-            seq = getattr(msg, f.name)
-            if mt.full_name == _VEC3:
-                kw[f.name] = [from_vec3(p) for p in seq]
-            else:
-                kw[f.name] = [_read(_BY_MSG[mt.full_name], x) for x in seq]
-        elif mt is not None:
-            if msg.HasField(f.name):
-                sub = getattr(msg, f.name)
-                kw[f.name] = from_vec3(sub) if mt.full_name == _VEC3 else _read(_BY_MSG[mt.full_name], sub)
-        elif fd.is_repeated:
-            kw[f.name] = list(getattr(msg, f.name))
-        elif fd.has_presence and not msg.HasField(f.name):
-            kw[f.name] = None
-        else:
-            kw[f.name] = getattr(msg, f.name)
+    for name, kind, x in _plan(cls, msg.DESCRIPTOR):
+        if kind == _SCALAR:
+            kw[name] = None if x.has_presence and not msg.HasField(name) else getattr(msg, name)
+        elif kind == _VEC:
+            if msg.HasField(name):
+                v = getattr(msg, name)
+                kw[name] = [v.x, v.y, v.z]
+        elif kind == _REP_SCALAR:
+            kw[name] = list(getattr(msg, name))
+        elif kind == _REP_VEC3:
+            kw[name] = [[p.x, p.y, p.z] for p in getattr(msg, name)]
+        elif kind == _REP_MSG:
+            kw[name] = [_read(x, i) for i in getattr(msg, name)]
+        elif kind == _MSG:
+            if msg.HasField(name):
+                kw[name] = _read(x, getattr(msg, name))
+        else:  # _MAP
+            kw[name] = dict(getattr(msg, name))
     return cls(**kw)
 
 

@@ -84,30 +84,57 @@ def manifest(folder: Path) -> list[dict]:
 
 
 class _Progress:
-    """The pipeline's progress callback: throttled events with stage index and timings."""
+    """The pipeline's progress callback: events with stage index and timings, throttled to
+    one per PROGRESS_INTERVAL_S with a trailing flush, so the latest state of a stage
+    (e.g. "PCA over ... points" right after its start edge) always goes out, at most one
+    interval late. Stage edges (start, done) go out at once."""
 
     def __init__(self, key: int, events, stages: list[str]):
         self.key, self.events, self.stages = key, events, stages
         self.timings: dict[str, float] = {}
         self.stage, self.t_stage, self.last = None, 0.0, 0.0
+        self.pending: dict | None = None
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, daemon=True, name="progress-flush")
+        self._flusher.start()
 
     def __call__(self, stage: str, fraction: float, message: str = "") -> None:
         now = time.perf_counter()
-        edge = stage != self.stage or fraction <= 0.0 or fraction >= 1.0
-        if stage != self.stage:
-            if self.stage is not None and self.stage not in self.timings:
-                self.timings[self.stage] = round(now - self.t_stage, 4)
-            self.stage, self.t_stage = stage, now
-        if fraction >= 1.0 and message == "done":
-            self.timings[stage] = round(now - self.t_stage, 4)
-        if not edge and now - self.last < PROGRESS_INTERVAL_S:
-            return
-        self.last = now
-        idx = self.stages.index(stage) if stage in self.stages else -1
-        self.events.put(("progress", self.key, {
-            "stage": stage, "stage_index": idx, "stage_count": len(self.stages),
-            "fraction": float(min(max(fraction, 0.0), 1.0)), "message": str(message)[:500],
-            "timings": dict(self.timings)}))
+        with self.lock:
+            edge = stage != self.stage or fraction <= 0.0 or fraction >= 1.0
+            if stage != self.stage:
+                if self.stage is not None and self.stage not in self.timings:
+                    self.timings[self.stage] = round(now - self.t_stage, 4)
+                self.stage, self.t_stage = stage, now
+            if fraction >= 1.0 and message == "done":
+                self.timings[stage] = round(now - self.t_stage, 4)
+            idx = self.stages.index(stage) if stage in self.stages else -1
+            ev = {"stage": stage, "stage_index": idx, "stage_count": len(self.stages),
+                  "fraction": float(min(max(fraction, 0.0), 1.0)), "message": str(message)[:500],
+                  "timings": dict(self.timings)}
+            if not edge and now - self.last < PROGRESS_INTERVAL_S:
+                self.pending = ev  # sent by the flusher unless a newer event replaces it
+                return
+            self._send(ev, now)
+
+    def _send(self, ev: dict, now: float) -> None:
+        self.pending, self.last = None, now
+        self.events.put(("progress", self.key, ev))
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(PROGRESS_INTERVAL_S / 2):
+            with self.lock:
+                now = time.perf_counter()
+                if self.pending is not None and now - self.last >= PROGRESS_INTERVAL_S:
+                    self._send(self.pending, now)
+
+    def close(self) -> None:
+        """Stop the flusher; a pending event is dropped (the terminal event follows)."""
+        self._stop.set()
+        self._flusher.join(1.0)
+        with self.lock:
+            self.pending = None
 
 
 def run_task(task: dict, events, cancel_value) -> None:
@@ -120,6 +147,10 @@ def run_task(task: dict, events, cancel_value) -> None:
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     prog = None
+
+    def timings() -> dict:
+        return dict(prog.timings) if prog else {}
+
     try:
         cfg = config_from_dict(task["options"])
         prog = _Progress(key, events, planned_stages(cfg))
@@ -131,19 +162,22 @@ def run_task(task: dict, events, cancel_value) -> None:
         if final.exists():
             shutil.rmtree(final)
         os.replace(work, final)
-        events.put(("done", key, {"timings": dict(result.timings_s), "artifacts": files}))
+        terminal = ("done", key, {"timings": dict(result.timings_s), "artifacts": files})
     except Cancelled:
-        events.put(("cancelled", key, {"timings": dict(prog.timings) if prog else {}}))
+        terminal = ("cancelled", key, {"timings": timings()})
     except InputError as e:
-        events.put(("failed", key, {"error": str(e), "timings": dict(prog.timings) if prog else {}}))
+        terminal = ("failed", key, {"error": str(e), "timings": timings()})
     except Exception as e:  # a bug or a missing stage: one clear line to the client, trace in the log
         stage = prog.stage if prog else "setup"
         traceback.print_exc()
-        events.put(("failed", key, {"error": f"stage {stage!r} failed: {type(e).__name__}: {e}",
-                                    "timings": dict(prog.timings) if prog else {}}))
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-        gc.collect()
+        terminal = ("failed", key, {"error": f"stage {stage!r} failed: {type(e).__name__}: {e}",
+                                    "timings": timings()})
+    if prog is not None:
+        prog.close()
+    # the half-written folder is gone before anyone hears the job ended
+    shutil.rmtree(work, ignore_errors=True)
+    events.put(terminal)
+    gc.collect()
 
 
 def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int) -> None:
