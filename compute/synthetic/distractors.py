@@ -9,8 +9,10 @@ All are labelled class ``distractor`` with a per-object id (index into ``gt.dist
   parabolas between ``cable_hanger`` brackets (a bar out of the wall, a drop and a cradle);
 - ``pipe``: 1-2 straight service pipes (50-150 mm) low on the duct-side wall, with wider
   couplings every ~6 m and ``pipe_bracket`` bars to the wall;
-- ``mesh``: welded-mesh panels (5.6 mm wire, 100 mm grid) on the back, bridging hollows;
-- ``strap``: W-profile steel straps (0.2-0.3 m wide, 2.5-3.5 m long) across the back;
+- ``mesh``: welded-mesh panels (5.6 mm wire, 100 mm grid) on the back, bridging hollows
+  and pressed onto the rock under the bolt plates (pillowing between bolts);
+- ``strap``: W-profile steel straps (0.2-0.3 m wide) along a bolt ring across the back,
+  through two or three bolts whose plates hold them onto the rock;
 - ``loose_rock``: angular fragments (60-450 mm) on the floor, mostly along the walls.
 
 Units: metres; geometry in the scene frame (see ``drive.py``).
@@ -204,22 +206,44 @@ def _pipes(rng, cfg, frame, prof, cast, obj: _Objects, side: int) -> None:
             obj.add("pipe_bracket", *tube(np.stack([root, end]), 0.007, n_around=6))
 
 
-def _sheet_grid(cast, frame, prof, s0, s1, t0, t1, res, bridge_m, stand_off):
-    """Points of a sheet laid over the back on a (s, t) grid, standing off the rock."""
-    s = np.linspace(s0, s1, max(2, int(round((s1 - s0) / res)) + 1))
-    t = np.linspace(t0, t1, max(2, int(round((t1 - t0) / res)) + 1))
-    S, T = np.meshgrid(s, t, indexing="ij")
-    p, d, dep = _rock_depth(cast, frame, prof, S, T)
-    cells = max(3, int(round(bridge_m / res)) | 1)
-    lay = _bridging(dep, cells) - stand_off
-    return p + lay[..., None] * d, d
+def _bolt_anchors(frame: DriveFrame, prof: Profile, collars: np.ndarray) -> np.ndarray:
+    """(B, 2) design-profile coordinates (s, t) of bolt collars (B, 3) scene frame."""
+    if not len(collars):
+        return np.zeros((0, 2))
+    s, v, z = frame.from_scene(collars)
+    tt = np.linspace(0.0, prof.total_len, 4001)
+    pv, pz, _, _ = prof.at(tt)
+    k = np.argmin((v[:, None] - pv) ** 2 + (z[:, None] - pz) ** 2, axis=1)
+    return np.stack([s, tt[k]], 1)
 
 
-def _mesh_panel(rng, frame, prof, cast, obj: _Objects, s0: float, t0: float) -> None:
-    """Welded mesh 2.4 m (along the drive) x 3.0 m (around the back), 100 mm grid."""
+def _pin(lay, S, T, p, d, anchors, collars, sigma):
+    """Pull a laid sheet (depths ``lay`` on the (S, T) grid, design points p, dirs d) back
+    onto the rock at each bolt collar: the bolt plate presses it there (Gaussian, sigma m)."""
+    for (bs, bt), c in zip(anchors, collars):
+        r2 = (S - bs) ** 2 + (T - bt) ** 2
+        near = r2 < (3 * sigma) ** 2
+        if not near.any():
+            continue
+        target = np.einsum("...k,k->...", d, c) - np.einsum("...k,...k->...", p, d)
+        w = np.exp(-0.5 * r2 / sigma ** 2) * near
+        lay = lay + w * np.maximum(0.0, target - 0.003 - lay)
+    return lay
+
+
+def _mesh_panel(rng, frame, prof, cast, obj: _Objects, s0: float, t0: float, anchors,
+                collars) -> None:
+    """Welded mesh 2.4 m (along the drive) x 3.0 m (around the back), 100 mm grid, laid over
+    the rock (spanning hollows) and pressed onto it under the bolt plates (pillowing)."""
     wire_r = 0.0028
     res = 0.05
-    P, _ = _sheet_grid(cast, frame, prof, s0, s0 + 2.4, t0, t0 + 3.0, res, 0.45, 0.012)
+    s = np.linspace(s0, s0 + 2.4, 49)
+    t = np.linspace(t0, t0 + 3.0, 61)
+    S, T = np.meshgrid(s, t, indexing="ij")
+    p, d, dep = _rock_depth(cast, frame, prof, S, T)
+    lay = _bridging(dep, int(round(0.45 / res)) | 1) - 0.012 - wire_r
+    lay = _pin(lay, S, T, p, d, anchors, collars, 0.15)
+    P = p + lay[..., None] * d
     pieces = []
     for j in range(0, P.shape[1], 2):
         pieces.append(tube(P[:, j], wire_r, n_around=4, caps=False))
@@ -229,22 +253,32 @@ def _mesh_panel(rng, frame, prof, cast, obj: _Objects, s0: float, t0: float) -> 
                  t_range=[float(t0), float(t0 + 3.0)], wire_diameter_m=2 * wire_r, grid_m=0.1)
 
 
-def _strap(rng, frame, prof, cast, obj: _Objects, s_c: float, t0: float, length: float) -> None:
-    """W-strap across the back: a ribbon with two ridges, laid over the rock."""
+def _strap(rng, frame, prof, cast, obj: _Objects, s_c: float, t0: float, length: float,
+           anchors, collars) -> None:
+    """W-strap across the back along a bolt ring: a ribbon with two ridges, spanning hollows,
+    held onto the rock by the plates of the bolts through it."""
     width = rng.uniform(0.2, 0.3)
-    res = 0.04
     s = np.linspace(s_c - width / 2, s_c + width / 2, 9)
-    t = np.linspace(t0, t0 + length, max(2, int(round(length / res)) + 1))
+    t = np.linspace(t0, t0 + length, max(2, int(round(length / 0.04)) + 1))
     S, T = np.meshgrid(s, t, indexing="ij")
     p, d, dep = _rock_depth(cast, frame, prof, S, T)
-    # a rigid strap spans hollows along its length, is straight across its width
-    lay = _bridging(dep, 11).min(axis=0, keepdims=True)
+    # a rigid strap spans hollows along its length and is straight across its width
+    lay = np.broadcast_to(_bridging(dep, 11).min(axis=0, keepdims=True), S.shape) - 0.006
+    lay = _pin(lay, np.full_like(S, s_c), T, p, d, anchors, collars, 0.2)
     w = (s - s_c) / width
     ridge = 0.008 * (0.5 - 0.5 * np.cos(4 * np.pi * (w + 0.5)))
-    lay = lay - 0.006 - ridge[:, None]
-    V = p + lay[..., None] * d
+    V = p + (lay - ridge[:, None])[..., None] * d
     obj.add("strap", V.reshape(-1, 3), grid_triangles(len(s), len(t)), width_m=float(width),
             length_m=float(length), s=float(s_c))
+
+
+def _rings(anchors: np.ndarray, gap: float = 0.5) -> list[np.ndarray]:
+    """Indices of the bolts of each ring (anchors sorted by s, split at gaps > ``gap`` m)."""
+    if not len(anchors):
+        return []
+    order = np.argsort(anchors[:, 0], kind="stable")
+    cut = np.flatnonzero(np.diff(anchors[order, 0]) > gap) + 1
+    return np.split(order, cut)
 
 
 def _loose_rocks(rng, cfg, frame, prof, floor_cast, obj: _Objects) -> None:
@@ -278,17 +312,20 @@ def _loose_rocks(rng, cfg, frame, prof, floor_cast, obj: _Objects) -> None:
 
 
 def build_distractors(rng, cfg, frame: DriveFrame, prof: Profile, rock_cast, floor_cast,
-                      bolted_range: tuple[float, float]) -> tuple[list[Part], list[dict]]:
+                      bolted_range: tuple[float, float],
+                      bolt_collars: np.ndarray | None = None) -> tuple[list[Part], list[dict]]:
     """Parts (class ``distractor``, per-object ``object_id``) and their ground truth.
 
     ``rock_cast(origins, dirs) -> (t_hit, normal)`` casts the rock mesh, ``floor_cast`` the
-    floor mesh (both scene frame)."""
+    floor mesh (both scene frame); ``bolt_collars`` (B, 3) pin mesh and straps to the rock."""
     obj = _Objects()
+    collars = np.zeros((0, 3)) if bolt_collars is None else np.asarray(bolt_collars, float)
+    anchors = _bolt_anchors(frame, prof, collars)
     side = int(rng.choice([-1, 1]))  # the duct and pipes on this side, cables opposite
     _vent_duct(rng, cfg, frame, prof, rock_cast, obj, side)
     _cables(rng, cfg, frame, prof, rock_cast, obj, -side)
     _pipes(rng, cfg, frame, prof, rock_cast, obj, side)
-    # mesh panels and straps on the bolted back, away from each other
+    # mesh panels on the bolted back; W-straps along bolt rings elsewhere
     s_from, s_to = bolted_range
     t_crown = prof.wall_len + prof.arc_len / 2
     n_mesh = max(1, int(round((s_to - s_from) / 9.0)))
@@ -297,19 +334,21 @@ def build_distractors(rng, cfg, frame: DriveFrame, prof: Profile, rock_cast, flo
     if len(slots):
         for s0 in rng.choice(slots, size=min(n_mesh, len(slots)), replace=False):
             s0 = float(s0)
-            _mesh_panel(rng, frame, prof, rock_cast, obj, s0, t_crown - 1.5 + rng.uniform(-0.8, 0.8))
-            taken.append((s0 - 0.3, s0 + 2.7))
+            _mesh_panel(rng, frame, prof, rock_cast, obj, s0,
+                        t_crown - 1.5 + rng.uniform(-0.8, 0.8), anchors, collars)
+            taken.append((s0 - 0.2, s0 + 2.6))
     n_strap = max(1, int(round((s_to - s_from) / 5.0)))
-    for _ in range(n_strap * 4):
-        if n_strap == 0:
-            break
-        sc = rng.uniform(s_from, s_to)
-        if any(lo <= sc <= hi for lo, hi in taken):
+    rings = [r for r in _rings(anchors)
+             if not any(lo <= np.median(anchors[r, 0]) <= hi for lo, hi in taken)]
+    for k in rng.permutation(len(rings))[:n_strap]:
+        ring = rings[int(k)]
+        on_back = ring[np.abs(anchors[ring, 1] - t_crown) < 2.2]
+        if len(on_back) < 2:
             continue
-        length = rng.uniform(2.5, 3.5)
-        _strap(rng, frame, prof, rock_cast, obj, sc,
-               t_crown - length / 2 + rng.uniform(-0.6, 0.6), length)
-        taken.append((sc - 0.4, sc + 0.4))
-        n_strap -= 1
+        ts = np.sort(anchors[on_back, 1])
+        i0 = int(rng.integers(0, max(1, len(ts) - 2)))
+        t0, t1 = ts[i0] - 0.25, ts[min(i0 + 2, len(ts) - 1)] + 0.25
+        _strap(rng, frame, prof, rock_cast, obj, float(np.median(anchors[on_back, 0])),
+               float(t0), float(t1 - t0), anchors, collars)
     _loose_rocks(rng, cfg, frame, prof, floor_cast, obj)
     return obj.parts, obj.info

@@ -118,8 +118,9 @@ def simulate(cfg: SimConfig) -> SimOutput:
     if cfg.distractors:
         fc = Caster(floor.vertices, floor.triangles)
         fcast = lambda o, d: (lambda r: (r[0].astype(np.float64), r[2]))(fc.cast(o, d))  # noqa: E731
+        collars = np.array([b.collar for b in gt_bolts]).reshape(-1, 3)
         parts, distractor_info = distr_mod.build_distractors(rngs[4], cfg, frame, prof, cast,
-                                                             fcast, cfg.bolted_range())
+                                                             fcast, cfg.bolted_range(), collars)
         for p in parts:
             scene.add(p)
     merged = scene.merged()
