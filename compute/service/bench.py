@@ -50,28 +50,52 @@ def _proposal(bolts: list, n: int) -> list:
     return out
 
 
-def _inprocess(scan: Path, cfg_dict: dict, out: Path) -> float:
+def _self_cpu() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _tree_cpu(pid: int) -> float:
+    """CPU seconds (user + system) used so far by process ``pid`` and its live children."""
+    import psutil
+
+    total = 0.0
+    root = psutil.Process(pid)
+    for p in [root] + root.children(recursive=True):
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except psutil.NoSuchProcess:
+            pass
+    return total
+
+
+def _inprocess(scan: Path, cfg_dict: dict, out: Path) -> tuple[float, float]:
+    """-> (wall s, CPU s) of run_pipeline in this process, all artefacts written."""
     from compute.pipeline import config_from_dict, run_pipeline
 
     shutil.rmtree(out, ignore_errors=True)
-    t0 = time.perf_counter()
+    cpu0, t0 = _self_cpu(), time.perf_counter()
     result, ctx = run_pipeline(scan, out, config_from_dict(cfg_dict))
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, _self_cpu() - cpu0
     del result, ctx
     gc.collect()
-    return dt
+    return dt, cpu
 
 
-def _service_job(c, scan_id: str, options: dict) -> tuple[float, object]:
+def _service_job(c, server_pid: int, scan_id: str, options: dict) -> tuple[float, float, object]:
+    """-> (wall s as the client sees it, CPU s of server + workers + this client, final JobInfo)."""
     from rocksupport.v1 import service_pb2 as spb
 
-    t0 = time.perf_counter()
+    cpu0, t0 = _tree_cpu(server_pid) + _self_cpu(), time.perf_counter()
     job = c.submit(scan_id, options)
     final = c.wait(job.job_id)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, _tree_cpu(server_pid) + _self_cpu() - cpu0
     if spb.JobState.Name(final.state) != "DONE":
         raise RuntimeError(f"bench job {job.job_id} ended {spb.JobState.Name(final.state)}: {final.error}")
-    return dt, final
+    return dt, cpu, final
 
 
 def _cancel_latency(c, scan_id: str, options: dict, stage: str) -> dict:
@@ -138,28 +162,38 @@ def bench_service(scan: str | Path, *, options: dict | None = None, repeats: int
         say(f"upload: {size / 1e6:.1f} MB in {up:.2f} s = {size / 1e6 / up:.0f} MB/s "
             f"(dedup upload {out['upload']['dedup_s']:.2f} s)")
 
-        inproc, service, finals = [], [], []
+        inproc, service, cpu_in, cpu_svc, finals = [], [], [], [], []
         for i in range(repeats):
-            inproc.append(_inprocess(scan, options, base / "inprocess"))
-            say(f"run {i + 1}/{repeats}: in-process {inproc[-1]:.2f} s")
-            dt, final = _service_job(c, info.scan_id, options)
+            dt, cpu = _inprocess(scan, options, base / "inprocess")
+            inproc.append(dt)
+            cpu_in.append(cpu)
+            say(f"run {i + 1}/{repeats}: in-process {dt:.2f} s wall, {cpu:.2f} s CPU")
+            dt, cpu, final = _service_job(c, srv.proc.pid, info.scan_id, options)
             service.append(dt)
+            cpu_svc.append(cpu)
             finals.append(final)
-            say(f"run {i + 1}/{repeats}: service    {dt:.2f} s (worker pipeline total "
+            say(f"run {i + 1}/{repeats}: service    {dt:.2f} s wall, {cpu:.2f} s CPU (worker pipeline total "
                 f"{final.timings_s.get('total', 0):.2f} s)")
         best_in, best_svc = min(inproc), min(service)
         final = finals[service.index(best_svc)]
+        worker_total = final.timings_s.get("total", 0.0)
         out["overhead"] = {
             "inprocess_s": [round(x, 3) for x in inproc], "service_s": [round(x, 3) for x in service],
+            "inprocess_cpu_s": [round(x, 3) for x in cpu_in], "service_cpu_s": [round(x, 3) for x in cpu_svc],
             "worker_pipeline_total_s": [round(f.timings_s.get("total", 0.0), 3) for f in finals],
             "best_inprocess_s": round(best_in, 3), "best_service_s": round(best_svc, 3),
             "overhead_s": round(best_svc - best_in, 3),
             "overhead_pct": round(100 * (best_svc - best_in) / best_in, 2),
-            "dispatch_and_stream_s": round(best_svc - final.timings_s.get("total", 0.0), 3),
+            # load-robust views: CPU time spent, and wall time outside the worker's pipeline
+            "cpu_overhead_pct": round(100 * (min(cpu_svc) - min(cpu_in)) / min(cpu_in), 2),
+            "dispatch_and_stream_s": round(best_svc - worker_total, 3),
+            "dispatch_and_stream_pct": round(100 * (best_svc - worker_total) / worker_total, 3) if worker_total else None,
             "target_pct": OVERHEAD_TARGET_PCT,
         }
-        say(f"overhead: service {best_svc:.2f} s vs in-process {best_in:.2f} s = "
-            f"{out['overhead']['overhead_pct']:+.1f} % (target <= {OVERHEAD_TARGET_PCT:.0f} %)")
+        o = out["overhead"]
+        say(f"overhead: service {best_svc:.2f} s vs in-process {best_in:.2f} s = {o['overhead_pct']:+.1f} % wall, "
+            f"{o['cpu_overhead_pct']:+.1f} % CPU; outside the worker's pipeline {o['dispatch_and_stream_s']:.2f} s "
+            f"(target <= {OVERHEAD_TARGET_PCT:.0f} %)")
 
         arts = c.artifacts(final.job_id)
         total = sum(a.size_bytes for a in arts)
@@ -219,9 +253,12 @@ def rows(d: dict) -> list[dict]:
     out = []
     if "overhead" in d:
         o = d["overhead"]
-        out.append({"name": f"service overhead vs in-process ({d['scan_mb']:.0f} MB scan)",
-                    "value": o["overhead_pct"], "unit": "%", "target": f"<= {o['target_pct']:.0f}",
-                    "ok": o["overhead_pct"] <= o["target_pct"]})
+        for what, key in (("wall", "overhead_pct"), ("CPU", "cpu_overhead_pct")):
+            out.append({"name": f"service overhead vs in-process, {what} ({d['scan_mb']:.0f} MB scan)",
+                        "value": o[key], "unit": "%", "target": f"<= {o['target_pct']:.0f}",
+                        "ok": o[key] <= o["target_pct"]})
+        out.append({"name": "  of it outside the worker's pipeline (dispatch, streaming)",
+                    "value": o["dispatch_and_stream_s"], "unit": "s", "target": "", "ok": None})
     if "upload" in d:
         out.append({"name": "UploadScan throughput", "value": d["upload"]["mb_per_s"], "unit": "MB/s",
                     "target": "", "ok": None})
@@ -250,12 +287,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=1, help="alternating in-process/service runs (best of each)")
     p.add_argument("--json", default=None, help="write the figures here")
     p.add_argument("--work-dir", default=None, help="keep the server data dir and outputs here")
+    p.add_argument("--cancel-stage", default="features", help="stage to cancel a job in (default features)")
     p.add_argument("--no-cancel", action="store_true", help="skip the cancel-latency figure")
     a = p.parse_args(argv)
     if not Path(a.scan).is_file():
         print(f"service bench: {a.scan}: no such scan file", file=sys.stderr)
         return 2
-    d = bench_service(a.scan, repeats=a.repeats, work_dir=a.work_dir, cancel_stage=None if a.no_cancel else "features")
+    d = bench_service(a.scan, repeats=a.repeats, work_dir=a.work_dir, cancel_stage=None if a.no_cancel else a.cancel_stage)
     for r in rows(d):
         ok = "" if r["ok"] is None else ("  ok" if r["ok"] else "  NOT MET")
         print(f"{r['name']:<60} {r['value']:>10} {r['unit']:<5} {r['target']}{ok}")

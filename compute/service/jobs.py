@@ -128,6 +128,8 @@ class JobManager:
             self.by_key[row.key] = job_id
             self._append(job, self._event(job, message="queued"))
             self.pending.append(job_id)
+            if self._pump is not None and not self._stop.is_set():
+                self._dispatch()  # an idle worker starts now, not at the pump's next turn
             self.cond.notify_all()
         return row
 
