@@ -3,12 +3,18 @@ from __future__ import annotations
 
 import numpy as np
 
-# distinct colours for joint sets (set id modulo the palette), uint8 RGB
-SET_PALETTE = np.array([
-    (230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180),
-    (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128),
-], dtype=np.uint8)
-NO_SET = np.array((150, 150, 150), dtype=np.uint8)
+from compute.stereonet import NO_SET_COLOUR, SET_COLOURS
+
+
+def _rgb(hex_colour: str) -> tuple[int, int, int]:
+    h = hex_colour.lstrip("#")
+    return tuple(int(h[i:i + 2], 16) for i in (0, 2, 4))
+
+
+# joint-set colours (set id modulo the palette), uint8 RGB: the stereonet's, so that the
+# cloud, the plane meshes, the panels, the stereonet image and the GLB/USD all agree
+SET_PALETTE = np.array([_rgb(c) for c in SET_COLOURS], dtype=np.uint8)
+NO_SET = np.array(_rgb(NO_SET_COLOUR), dtype=np.uint8)
 CLASS_COLOURS = {"rock": (150, 150, 150), "set": (120, 160, 210), "plane": (70, 110, 200), "bolt": (255, 200, 0)}
 STATUS_COLOURS = {"inside": (40, 190, 80), "outside": (220, 40, 40), "short": (255, 150, 0)}
 SELECTED = (255, 230, 0)  # the selected bolt; its crossed planes are highlighted in HIGHLIGHT

@@ -97,7 +97,8 @@ def main(argv=None) -> int:
             bolts = sorted(model.active(), key=lambda b: (-len(b.crossed_plane_ids), b.id))
             sel = bolts[0]
             app.select_bolt(sel.id)
-            app.nav.apply(client, app.nav.bolt_pose(sel.id))
+            app.gui.point_size.value = 0.012  # close up: smaller points, the bar shows
+            app.nav.apply(client, app.nav.bolt_pose(sel.id, offset_m=3.5))
             page.get_by_role("tab", name="Design").click()
             time.sleep(2.5)
             page.screenshot(path=str(out / "viewer_selected.png"))
@@ -116,7 +117,7 @@ def main(argv=None) -> int:
                 changed.append((b.id, s.id, model.bolt(b.id).inside_cone_set_ids))
             b = changed[0][0]
             app.select_bolt(b)
-            app.nav.apply(client, app.nav.bolt_pose(b))
+            app.nav.apply(client, app.nav.bolt_pose(b, offset_m=3.5))
             page.get_by_role("tab", name="Bolts").click()
             time.sleep(3)
             page.screenshot(path=str(out / "viewer_proposal.png"))

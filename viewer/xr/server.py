@@ -153,7 +153,9 @@ class XRServer:
                             "deviation_deg": None if b.roof_deviation_deg is None else round(b.roof_deviation_deg, 1),
                             "trend": round(b.trend_deg), "plunge": round(b.plunge_deg)})
             c = m.counts()
-            start_bolt = self.selected if self.selected is not None else (bolts[0].id if bolts else None)
+            start_bolt = self.selected  # else the highest bolt: one in the back, looked up at
+            if start_bolt is None and bolts:
+                start_bolt = max(bolts, key=lambda b: (b.head[2], -b.id)).id
             # stand on the floor of the drive's centre line, level with the start bolt
             srf = m.surface
             stand, look = srf.centre.copy(), srf.centre.copy()
