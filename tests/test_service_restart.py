@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import hashlib
 import sqlite3
+import threading
+import time
 
 import grpc
 import psutil
@@ -27,8 +29,12 @@ def _sha(p) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def test_sigkill_mid_job_then_restart(tmp_path):
-    scan = sim_scan(tmp_path / "sim", seed=3)
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    return sim_scan(tmp_path_factory.mktemp("svc_restart_sim"), seed=3)
+
+
+def test_sigkill_mid_job_then_restart(tmp_path, scan):
     data = tmp_path / "data"
     srv = ServerProcess(data, jobs=2)
     srv.start()
@@ -89,3 +95,48 @@ def test_sigkill_mid_job_then_restart(tmp_path):
         again = c2.wait(c2.submit(scan_id, FAST).job_id, timeout=240)
         assert state(again) == "DONE" and comparable(c2.result(again.job_id)) == before
         c2.close()
+
+
+def test_sigterm_mid_job_stops_gracefully_and_queue_limit(tmp_path, scan):
+    """SIGTERM while a job runs and another waits: the server exits 0 within seconds, a
+    watcher receives the running job's final FAILED event with the reason, the queued job
+    is failed too, no worker or half-written folder remains; and a full queue answers
+    RESOURCE_EXHAUSTED without creating a job."""
+    data = tmp_path / "data"
+    srv = ServerProcess(data, "--max-queued", "1", jobs=1)
+    srv.start()
+    try:
+        c = srv.client()
+        c.wait_ready()
+        scan_id = c.upload(scan).scan_id
+        running = c.submit(scan_id, FULL)
+        queued = c.submit(scan_id, FAST)
+        with pytest.raises(ServiceError) as e:
+            c.submit(scan_id, FAST)
+        assert e.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED and "queued" in e.value.details
+        assert len(c.jobs()) == 2
+        seen: list = []
+        for ev in c.watch(running.job_id):
+            if ev.stage == "features" and 0 < ev.fraction < 1:
+                break
+        watcher = threading.Thread(target=lambda: seen.extend(c.watch(running.job_id, after_seq=ev.seq)))
+        watcher.start()
+        workers = [psutil.Process(p) for p in srv.children()]
+        t0 = time.perf_counter()
+        rc = srv.stop(timeout=30)  # SIGTERM
+        dt = time.perf_counter() - t0
+        watcher.join(10)
+    finally:
+        srv.kill()
+    print(f"\nSIGTERM mid-job -> exit {rc} in {dt:.2f} s")
+    assert rc == 0 and dt < 15
+    assert seen and state(seen[-1]) == "FAILED" and "shut down" in seen[-1].error, seen[-1:]
+    _, alive = psutil.wait_procs(workers, timeout=5)
+    assert not alive
+    assert not (data / "jobs" / running.job_id).exists() and not (data / "jobs" / ".work").exists()
+    db = sqlite3.connect(f"file:{data / 'rocksupport.sqlite3'}?mode=ro", uri=True)
+    rows = {j: (s, err) for j, s, err in db.execute("SELECT job_id, state, error FROM jobs")}
+    db.close()
+    assert rows[running.job_id][0] == "FAILED" and "while the job was running" in rows[running.job_id][1]
+    assert rows[queued.job_id][0] == "FAILED" and "before the job started" in rows[queued.job_id][1]
+    assert "Traceback" not in srv.log_tail(20000), srv.log_tail()

@@ -66,6 +66,7 @@ class JobManager:
         self._mp = mp.get_context("spawn")
         self._events = self._mp.Queue()
         self._stop = threading.Event()
+        self._stop_reason = ""
         self._pump: threading.Thread | None = None
         self._recover()
 
@@ -160,12 +161,21 @@ class JobManager:
             return job.row
 
     def watch(self, job_id: str, after_seq: int = 0, is_active=lambda: True, poll_s: float = 0.5):
-        """Yield event dicts with seq > after_seq until the job's terminal event."""
+        """Yield event dicts with seq > after_seq until the job's terminal event.
+
+        During shutdown every unfinished job still gets its terminal event (``shutdown``
+        fails it with the reason), so watchers wait for that, bounded by the cancel grace.
+        """
         seq = max(0, int(after_seq))
+        give_up = None
         while True:
             with self.cond:
                 job = self.get(job_id)
-                while job.seq0 + len(job.events) <= seq and is_active() and not self._stop.is_set():
+                while job.seq0 + len(job.events) <= seq and is_active():
+                    if self._stop.is_set():
+                        give_up = give_up or time.monotonic() + self.cancel_grace_s + 5.0
+                        if time.monotonic() > give_up:
+                            return
                     self.cond.wait(poll_s)
                 start = max(seq - job.seq0, 0)
                 batch = job.events[start:]
@@ -176,12 +186,11 @@ class JobManager:
                 yield ev
                 if ev["state"] in TERMINAL:
                     return
-            if self._stop.is_set() and not batch:
-                return
 
     def shutdown(self, reason: str = "server shutting down") -> None:
         """Stop dispatching, cancel running jobs (marked FAILED with ``reason``), stop workers."""
         with self.cond:
+            self._stop_reason = reason
             self._stop.set()
             for job_id in list(self.pending):
                 self._finish(self.jobs[job_id], "FAILED", error=f"{reason} before the job started")
@@ -259,7 +268,10 @@ class JobManager:
                     self._finish(job, "DONE", progress=1.0, message="done")
                 elif kind == "cancelled":
                     job.row.timings = data["timings"]
-                    self._finish(job, "CANCELLED", error="cancelled by request")
+                    if job.cancel_at is None and self._stop.is_set():  # stopped by shutdown()
+                        self._finish(job, "FAILED", error=self._stop_reason + " while the job was running")
+                    else:
+                        self._finish(job, "CANCELLED", error="cancelled by request")
                 elif kind == "failed":
                     job.row.timings = data["timings"]
                     self._finish(job, "FAILED", error=data["error"])

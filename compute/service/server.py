@@ -143,7 +143,10 @@ class Service:
             return
         self._stopped.set()
         self.health.enter_graceful_shutdown()
-        done = self.server.stop(grace_s)  # refuses new calls at once; in-flight ones get grace_s
+        # refuses new calls at once; in-flight ones (watchers waiting for the final events of
+        # the jobs shutdown() fails) get grace_s, at least the workers' cancel grace and a margin
+        grace_s = max(grace_s, self.cancel_grace_s + 2.0)
+        done = self.server.stop(grace_s)
         self.manager.shutdown(reason)  # watchers receive the jobs' final events
         done.wait(grace_s + 1)
         self.store.close()
