@@ -111,9 +111,13 @@ def test_upload_100mb_chunked_then_dedup(env, tmp_path):
     assert stored.stat().st_size == size
     assert hashlib.sha256(stored.read_bytes()).hexdigest() == sha
     before = _stored_files(data)
-    again = c.upload(path, sha256=sha)
+    again = c.upload(path, sha256=sha, reuse=False)  # all bytes sent again: the server deduplicates
     assert again.scan_id == info.scan_id and again.deduplicated
     assert _stored_files(data) == before  # nothing stored twice, no leftovers
+    calls = []
+    quick = c.upload(path, sha256=sha, progress=lambda sent, total: calls.append(sent))
+    assert quick.scan_id == info.scan_id and quick.deduplicated and calls == [size]  # nothing sent
+    assert _stored_files(data) == before
     assert c._call("GetScan", spb.ScanRef(scan_id=info.scan_id)).sha256 == sha
     shutil.rmtree(stored.parent)  # keep the data dir small for later tests
 

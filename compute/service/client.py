@@ -103,13 +103,29 @@ class Client:
     # ---- scans ---------------------------------------------------------------------
     def upload(self, path: str | Path, *, fmt: str = "", chunk_size: int = CHUNK,
                progress: Callable[[int, int], None] | None = None, sha256: str | None = None,
-               timeout: float | None = None):
-        """Stream ``path`` to the server -> ScanInfo (``deduplicated`` if already there)."""
+               timeout: float | None = None, reuse: bool = True):
+        """Stream ``path`` to the server -> ScanInfo (``deduplicated`` if already there).
+
+        ``reuse``: first ask whether the server already stores these bytes (GetScan by the
+        hash-derived id) and skip the transfer if so; False always streams them (the
+        server still deduplicates after verifying the hash).
+        """
+        from compute.service.scans import upload_id
         from rocksupport.v1 import service_pb2 as spb
 
         path = Path(path)
         size = path.stat().st_size
         digest = sha256 or sha256_file(path)
+        if reuse:
+            try:
+                known = self._call("GetScan", spb.ScanRef(scan_id=upload_id(digest)))
+            except ServiceError:
+                known = None
+            if known is not None and known.sha256 == digest and known.size_bytes == size:
+                known.deduplicated = True
+                if progress:
+                    progress(size, size)
+                return known
 
         def requests():
             yield spb.UploadScanRequest(header=spb.UploadHeader(file_name=path.name, format=fmt,

@@ -24,6 +24,11 @@ from compute.service.store import ScanRow, Store
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 
 
+def upload_id(sha256: str) -> str:
+    """The scan id of uploaded bytes: a function of their hash, so a client can ask for it."""
+    return f"u{sha256[:24]}"
+
+
 def sha256_file(path: Path, bufsize: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -111,7 +116,7 @@ class Scans:
             target = target_dir / f"scan.{sniff.EXTENSIONS.get(fmt, fmt)}"
             os.replace(part, target)
             _fsync_dir(target_dir)
-            row = ScanRow(scan_id=f"u{got[:24]}", sha256=got, file_name=file_name, format=fmt,
+            row = ScanRow(scan_id=upload_id(got), sha256=got, file_name=file_name, format=fmt,
                           size_bytes=n, path=str(target), origin="uploaded", created=time.time())
             if existing is not None:  # its file vanished: re-point the old record's id
                 row.scan_id = existing.scan_id
