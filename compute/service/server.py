@@ -1,4 +1,4 @@
-"""``rocksupport serve``: the gRPC compute service (see docs/service.md).
+"""``rocksupport serve``: the gRPC compute service (see compute/service/README.md).
 
 Binds 127.0.0.1 by default. Any other address needs a token (``--token`` or
 ROCKSUPPORT_TOKEN), checked on every call from the ``authorization: Bearer <token>``
