@@ -16,7 +16,7 @@ from compute.errors import InputError
 
 from . import colors, tables
 from .design import DesignModel
-from .navigation import Navigator, minimap
+from .navigation import Minimap, Navigator
 from .scene import BOLT_COLOURINGS, POINT_COLOURINGS, SceneView
 from .stereo import StereonetWorker
 
@@ -92,7 +92,8 @@ class ViewerApp:
                 G.goto_kind = g.add_dropdown("go to", ("bolt", "plane"), initial_value="bolt")
                 G.goto_id = g.add_number("id", 0, step=1)
                 G.goto = g.add_button("go")
-                G.minimap = g.add_image(minimap(m, self.view.cloud_xyz, []), label="plan view")
+                self.map = Minimap(self.view.cloud_xyz)
+                G.minimap = g.add_image(self.map.render(m, []), label="plan view")
         with tabs.add_tab("Sets"):
             G.sets = g.add_html(tables.sets_html(m))
         with tabs.add_tab("Bolts"):
@@ -203,8 +204,7 @@ class ViewerApp:
         if not self.gui or (not force and time.time() - self._minimap_t < 0.5):
             return
         self._minimap_t = time.time()
-        self.gui.minimap.image = minimap(self.model, self.view.cloud_xyz, list(self.cameras.values()),
-                                         selected=self.view.selected)
+        self.gui.minimap.image = self.map.render(self.model, list(self.cameras.values()), self.view.selected)
 
     # ---- selection and picking -------------------------------------------------------
     def select_bolt(self, bolt_id: int | None) -> None:

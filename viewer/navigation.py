@@ -97,37 +97,51 @@ class Navigator:
         self.apply(client, dict(position=p, look_at=p + v, up=(0, 0, 1)))
 
 
-def minimap(model: DesignModel, cloud_xyz: np.ndarray, cameras: list[np.ndarray], size: int = 220,
-            selected: int | None = None) -> np.ndarray:
-    """Plan view (H, W, 3) uint8: cloud density, bolts (green inside / red outside a cone,
-    yellow selected) and each client's camera (blue dot with a view tick)."""
-    lo, hi = cloud_xyz[:, :2].min(axis=0) - 1.0, cloud_xyz[:, :2].max(axis=0) + 1.0
-    scale = (size - 1) / float(max(hi - lo))
-    def px(xy):
-        xy = (np.atleast_2d(xy)[:, :2] - lo) * scale
-        return np.clip(xy[:, 0], 0, size - 1).astype(int), np.clip(size - 1 - xy[:, 1], 0, size - 1).astype(int)
-    img = np.full((size, size, 3), 25, np.uint8)
-    x, y = px(cloud_xyz[:: max(1, len(cloud_xyz) // 100_000)])
-    dens = np.zeros((size, size))
-    np.add.at(dens, (y, x), 1.0)
-    g = (np.sqrt(dens / max(dens.max(), 1.0)) * 180).astype(np.uint8)
-    img[..., 0] = np.maximum(img[..., 0], g)
-    img[..., 1] = np.maximum(img[..., 1], g)
-    img[..., 2] = np.maximum(img[..., 2], g)
+class Minimap:
+    """Plan view (H, W, 3) uint8: cloud density (drawn once), bolts (green inside / red
+    outside a cone, yellow selected) and each client's camera (blue dot with a view tick).
+    ``render`` only stamps the dots on a copy of the background (~1 ms per drag event)."""
 
-    def dot(ix, iy, col, r=2):
-        img[max(iy - r, 0):iy + r + 1, max(ix - r, 0):ix + r + 1] = col
-    for b in model.active():
-        bx, by = px(model.to_scene(b.collar))
-        col = colors.SELECTED if b.id == selected else ((40, 200, 80) if b.inside_cone_set_ids else (230, 40, 40))
-        dot(int(bx[0]), int(by[0]), col, 2)
-    for cam in cameras:
-        pos, look = cam
-        cx, cy = px(pos)
-        d = np.asarray(look[:2]) - np.asarray(pos[:2])
-        d = d / (np.linalg.norm(d) or 1.0)
-        for t in range(1, 9):
-            tx, ty = px(np.asarray(pos[:2]) + d * t / scale)
-            dot(int(tx[0]), int(ty[0]), (80, 160, 255), 0)
-        dot(int(cx[0]), int(cy[0]), (80, 160, 255), 3)
-    return img
+    def __init__(self, cloud_xyz: np.ndarray, size: int = 220):
+        self.size = size
+        self.lo = cloud_xyz[:, :2].min(axis=0) - 1.0
+        hi = cloud_xyz[:, :2].max(axis=0) + 1.0
+        self.scale = (size - 1) / float(max(hi - self.lo))
+        img = np.full((size, size, 3), 25, np.uint8)
+        x, y = self.px(cloud_xyz[:: max(1, len(cloud_xyz) // 100_000)])
+        dens = np.zeros((size, size))
+        np.add.at(dens, (y, x), 1.0)
+        g = (np.sqrt(dens / max(dens.max(), 1.0)) * 180).astype(np.uint8)
+        self.background = np.maximum(img, g[..., None])
+
+    def px(self, xy):
+        xy = (np.atleast_2d(xy)[:, :2] - self.lo) * self.scale
+        n = self.size - 1
+        return np.clip(xy[:, 0], 0, n).astype(int), np.clip(n - xy[:, 1], 0, n).astype(int)
+
+    def render(self, model: DesignModel, cameras: list, selected: int | None = None) -> np.ndarray:
+        img = self.background.copy()
+
+        def dot(ix, iy, col, r=2):
+            img[max(iy - r, 0):iy + r + 1, max(ix - r, 0):ix + r + 1] = col
+        bolts = model.active()
+        if bolts:
+            bx, by = self.px(np.array([b.collar for b in bolts]) - model.origin)
+            for b, ix, iy in zip(bolts, bx, by):
+                col = colors.SELECTED if b.id == selected else ((40, 200, 80) if b.inside_cone_set_ids else (230, 40, 40))
+                dot(int(ix), int(iy), col, 2)
+        for pos, look in cameras:
+            d = np.asarray(look[:2], float) - np.asarray(pos[:2], float)
+            d = d / (np.linalg.norm(d) or 1.0)
+            tx, ty = self.px(np.asarray(pos[:2]) + d * (np.arange(1, 9)[:, None] / self.scale))
+            for ix, iy in zip(tx, ty):
+                dot(int(ix), int(iy), (80, 160, 255), 0)
+            cx, cy = self.px(pos)
+            dot(int(cx[0]), int(cy[0]), (80, 160, 255), 3)
+        return img
+
+
+def minimap(model: DesignModel, cloud_xyz: np.ndarray, cameras: list, size: int = 220,
+            selected: int | None = None) -> np.ndarray:
+    """One-off plan view (see :class:`Minimap`)."""
+    return Minimap(cloud_xyz, size).render(model, cameras, selected)

@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import io
 import threading
+import time
 
 import numpy as np
 
@@ -35,10 +36,15 @@ def png_to_array(png: bytes) -> np.ndarray:
 
 
 class StereonetWorker:
-    """Renders after each change (latest state wins) and hands the image to ``show``."""
+    """Renders after each change (latest state wins) and hands the image to ``show``.
 
-    def __init__(self, model: DesignModel, show, dpi: int = 60):
-        self.model, self.show, self.dpi = model, show, dpi
+    Requests are debounced by ``quiet_s``: during a drag (events at ~20 Hz) the net waits
+    until the hand pauses or lets go, so that matplotlib never holds the GIL while the
+    drag's own updates should go out (each render costs 0.2-0.5 s of CPU)."""
+
+    def __init__(self, model: DesignModel, show, dpi: int = 60, quiet_s: float = 0.25):
+        self.model, self.show, self.dpi, self.quiet_s = model, show, dpi, quiet_s
+        self._last = 0.0
         self._want = threading.Event()
         self._stop = False
         self.renders = 0
@@ -47,6 +53,7 @@ class StereonetWorker:
         self._thread.start()
 
     def request(self) -> None:
+        self._last = time.monotonic()
         self._want.set()
 
     def _run(self) -> None:
@@ -54,6 +61,8 @@ class StereonetWorker:
             self._want.wait()
             if self._stop:
                 return
+            while not self._stop and time.monotonic() - self._last < self.quiet_s:
+                time.sleep(self.quiet_s / 5)
             self._want.clear()
             try:
                 png = stereonet_png(self.model, self.dpi, snapshot(self.model))
