@@ -227,3 +227,44 @@ def test_navigation_poses_and_minimap(model):
     assert (img.reshape(-1, 3) == (80, 160, 255)).all(axis=1).sum() > 10  # the user's position is drawn
     from viewer import colors
     assert (img.reshape(-1, 3) == colors.SELECTED).all(axis=1).sum() > 5  # the selected bolt
+
+
+def test_view_command_prints_both_urls_and_serves(result, tmp_path):
+    """`rocksupport view FOLDER --port P`: viser on P, the XR page on P + 1 (both printed),
+    the XR page's state is the model's assessment."""
+    import json
+    import socket
+    import subprocess
+    import sys
+    import urllib.request
+
+    from viewer.xr.server import NODE
+    if not (NODE / "three" / "build" / "three.module.js").is_file():
+        pytest.skip("viewer/xr/node_modules not installed")
+    result.save(tmp_path / "results.json")
+    result.points.save(tmp_path / "points.ply")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "compute.cli", "view", str(tmp_path), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        seen = []
+        while not (seen and seen[-1].startswith("viewer:")) and len(seen) < 40:
+            seen.append(proc.stdout.readline())  # viser prints its own banner first
+        lines = [seen[-1], proc.stdout.readline()]
+        text = "".join(seen + lines[1:])
+        assert f"viewer:   http://localhost:{port}" in lines[0], text
+        assert f"XR page:  http://localhost:{port + 1}/" in lines[1], text
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=20) as r:
+            assert r.status == 200
+        with urllib.request.urlopen(f"http://127.0.0.1:{port + 1}/state.json", timeout=20) as r:
+            state = json.loads(r.read())
+        expect = assess(result.sets, result.planes, result.bolts)
+        assert state["counts"]["unsupported_set_ids"] == expect.assessment.unsupported_set_ids == [2]
+        assert sorted(b["id"] for b in state["bolts"]) == sorted(b.id for b in result.bolts)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port + 1}/three/build/three.module.js", timeout=20) as r:
+            assert r.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(20)

@@ -70,6 +70,11 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
         viser_page.get_by_role("tab", name="Design").click()
         viser_page.get_by_text("click a bolt to select it").wait_for(timeout=15_000)
 
+        # desktop Chromium without a headset: a normal 3-D view, no "Enter VR"
+        page.goto(f"http://127.0.0.1:{xr.port}/")
+        page.wait_for_function("window.__xr && window.__xr.ready && window.__xr.frames > 2", timeout=30_000)
+        assert not page.evaluate("navigator.xr && window.__iwerDevice")  # nothing emulated here
+        assert not page.is_visible("#enter-vr")
         page.goto(f"http://127.0.0.1:{xr.port}/?emulate")
         page.wait_for_function("window.__xr && window.__xr.ready && window.__xr.state", timeout=30_000)
         assert page.is_visible("#enter-vr")  # iwer's navigator.xr supports immersive-vr
