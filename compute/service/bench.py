@@ -26,6 +26,7 @@ import shutil
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -85,14 +86,16 @@ def _inprocess(scan: Path, cfg_dict: dict, out: Path) -> tuple[float, float]:
     return dt, cpu
 
 
-def _service_job(c, server_pid: int, scan_id: str, options: dict) -> tuple[float, float, object]:
-    """-> (wall s as the client sees it, CPU s of server + workers + this client, final JobInfo)."""
+def _service_job(c, server_pid: int, scan_id: str, options: dict,
+                 client_cpu: bool = True) -> tuple[float, float, object]:
+    """-> (wall s as the client sees it, CPU s of server + workers (+ this client), final JobInfo)."""
     from rocksupport.v1 import service_pb2 as spb
 
-    cpu0, t0 = _tree_cpu(server_pid) + _self_cpu(), time.perf_counter()
+    own = _self_cpu if client_cpu else (lambda: 0.0)
+    cpu0, t0 = _tree_cpu(server_pid) + own(), time.perf_counter()
     job = c.submit(scan_id, options)
     final = c.wait(job.job_id)
-    dt, cpu = time.perf_counter() - t0, _tree_cpu(server_pid) + _self_cpu() - cpu0
+    dt, cpu = time.perf_counter() - t0, _tree_cpu(server_pid) + own() - cpu0
     if spb.JobState.Name(final.state) != "DONE":
         raise RuntimeError(f"bench job {job.job_id} ended {spb.JobState.Name(final.state)}: {final.error}")
     return dt, cpu, final
@@ -121,12 +124,15 @@ def _cancel_latency(c, scan_id: str, options: dict, stage: str) -> dict:
 
 def bench_service(scan: str | Path, *, options: dict | None = None, repeats: int = 1,
                   layout_bolts: int = 200, layout_calls: int = 30, cancel_stage: str | None = "features",
-                  work_dir: str | Path | None = None, say=print) -> dict:
+                  work_dir: str | Path | None = None, concurrent: bool = False, say=print) -> dict:
     """Measure the service against the in-process pipeline on ``scan`` -> dict of figures.
 
     ``options``: pipeline options for both sides (default: the defaults, with the geometric
     bolt baseline while no trained weights exist). ``cancel_stage``: where to cancel a job
-    for the latency figure (None: skip).
+    for the latency figure (None: skip). ``concurrent``: run the in-process pipeline and the
+    service job at the same time (each sees the other's load: a fair comparison on a busy
+    machine, and half the wall time); the in-process CPU figure then includes this client's
+    small share of the service stream, the service one only the server and its workers.
     """
     from compute.demo import pipeline_options
     from compute.service.client import sha256_file
@@ -139,6 +145,7 @@ def bench_service(scan: str | Path, *, options: dict | None = None, repeats: int
     base.mkdir(parents=True, exist_ok=True)
     size = scan.stat().st_size
     out: dict = {"scan": str(scan), "scan_mb": round(size / 1e6, 1), "options": options, "repeats": repeats,
+                 "concurrent": concurrent,
                  "cpus": os.cpu_count(), "nice": os.nice(0), "loadavg_start": [round(x, 2) for x in os.getloadavg()]}
     t0 = time.perf_counter()
     digest = sha256_file(scan)
@@ -164,11 +171,27 @@ def bench_service(scan: str | Path, *, options: dict | None = None, repeats: int
 
         inproc, service, cpu_in, cpu_svc, finals = [], [], [], [], []
         for i in range(repeats):
-            dt, cpu = _inprocess(scan, options, base / "inprocess")
+            if concurrent:  # both at once: the same machine load on both sides
+                box: dict = {}
+
+                def svc_side():
+                    try:
+                        box["r"] = _service_job(c, srv.proc.pid, info.scan_id, options, client_cpu=False)
+                    except Exception as e:  # noqa: BLE001 - re-raised below
+                        box["e"] = e
+
+                th = threading.Thread(target=svc_side)
+                th.start()
+                dt, cpu = _inprocess(scan, options, base / "inprocess")
+                th.join()
+                if "e" in box:
+                    raise box["e"]
+            else:
+                dt, cpu = _inprocess(scan, options, base / "inprocess")
             inproc.append(dt)
             cpu_in.append(cpu)
             say(f"run {i + 1}/{repeats}: in-process {dt:.2f} s wall, {cpu:.2f} s CPU")
-            dt, cpu, final = _service_job(c, srv.proc.pid, info.scan_id, options)
+            dt, cpu, final = box["r"] if concurrent else _service_job(c, srv.proc.pid, info.scan_id, options)
             service.append(dt)
             cpu_svc.append(cpu)
             finals.append(final)
@@ -289,11 +312,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work-dir", default=None, help="keep the server data dir and outputs here")
     p.add_argument("--cancel-stage", default="features", help="stage to cancel a job in (default features)")
     p.add_argument("--no-cancel", action="store_true", help="skip the cancel-latency figure")
+    p.add_argument("--concurrent", action="store_true",
+                   help="run the in-process and the service pipeline at the same time (same load on both)")
     a = p.parse_args(argv)
     if not Path(a.scan).is_file():
         print(f"service bench: {a.scan}: no such scan file", file=sys.stderr)
         return 2
-    d = bench_service(a.scan, repeats=a.repeats, work_dir=a.work_dir, cancel_stage=None if a.no_cancel else a.cancel_stage)
+    d = bench_service(a.scan, repeats=a.repeats, work_dir=a.work_dir, concurrent=a.concurrent,
+                      cancel_stage=None if a.no_cancel else a.cancel_stage)
     for r in rows(d):
         ok = "" if r["ok"] is None else ("  ok" if r["ok"] else "  NOT MET")
         print(f"{r['name']:<60} {r['value']:>10} {r['unit']:<5} {r['target']}{ok}")
