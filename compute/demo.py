@@ -102,17 +102,34 @@ def _free_port(preferred: int) -> int:
     return preferred
 
 
+def _sigint_default() -> None:
+    """In the viewer child: SIGINT back to its default even if this process ignores it
+    (a background job), so ``stop()`` takes the viewer's own Ctrl-C path."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def xr_available() -> bool:
+    """The viewer's WebXR page needs three.js from npm (viewer/xr/node_modules)."""
+    from viewer.xr.server import NODE
+
+    return (NODE / "three" / "build" / "three.module.js").is_file()
+
+
 class Viewer:
     """``rocksupport view`` in a subprocess (own process group); its output is echoed."""
 
     def __init__(self, server: str, job_id: str, cache: Path, port: int, log: Path):
         cmd = [sys.executable, "-m", "compute.cli", "view", "--server", server, "--job", job_id,
                "--cache", str(cache), "--port", str(port)]
+        if not xr_available():
+            say("  (no XR page: three.js is not installed under viewer/xr/node_modules; `make setup` runs npm ci)")
+            cmd += ["--xr-port", "-1"]
         self.urls: list[str] = []
         self.ready = threading.Event()
         self.log = open(log, "w")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, bufsize=1)
+                                     stdin=subprocess.DEVNULL, start_new_session=True, bufsize=1,
+                                     preexec_fn=_sigint_default)
         self._t = threading.Thread(target=self._pump, daemon=True)
         self._t.start()
 
@@ -135,14 +152,16 @@ class Viewer:
         with urllib.request.urlopen(self.urls[0], timeout=10) as r:
             return r.status
 
-    def stop(self, timeout: float = 20.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)  # the viewer's own Ctrl-C path: stops its servers
+    def stop(self, timeout: float = 15.0) -> int:
+        """SIGINT (the viewer's own Ctrl-C path: it stops its servers), then SIGTERM, then SIGKILL."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.proc.poll() is not None:
+                break
+            self.proc.send_signal(sig)
             try:
-                self.proc.wait(timeout)
+                self.proc.wait(wait)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+                continue
         self._t.join(5)
         self.log.close()
         return self.proc.returncode
@@ -227,6 +246,7 @@ def run(args) -> int:
             status = viewer.check_http()
             say(f"  viewer answers HTTP {status}; what-if edits are evaluated by the server (EvaluateLayout)")
             if view_s is None:
+                signal.signal(signal.SIGINT, signal.default_int_handler)  # even if inherited as ignored
                 say("  press Ctrl-C to close the viewer and stop the server")
                 try:
                     while viewer.proc.poll() is None:
@@ -261,12 +281,12 @@ def run(args) -> int:
     names = sorted(p.name for p in result_dir.iterdir())
     say("")
     say("demo outputs:")
-    say(f"  sample scan  {scan}  (ground truth: {scan.parent / 'gt.json'})")
-    say(f"  results      {result_dir}/  ({len(names)} files: {', '.join(names)})")
+    say(f"  sample scan    {scan}  (ground truth: {scan.parent / 'gt.json'})")
+    say(f"  results        {result_dir}/  ({len(names)} files: {', '.join(names)})")
     for name in ("report.html", "scene.usdc", "stereonet.png"):
         if (result_dir / name).is_file():
-            say(f"  {name:<13}{result_dir / name}")
-    say(f"  server       data dir {data_dir}/ (SQLite job store, scans, jobs), log {out / 'server.log'}")
+            say(f"  {name:<14} {result_dir / name}")
+    say(f"  server         data dir {data_dir}/ (SQLite job store, scans, jobs), log {out / 'server.log'}")
     say("wall times: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()))
     return 0
 
