@@ -107,7 +107,7 @@ class SimConfig:
     # ---- presets ---------------------------------------------------------------------
     @classmethod
     def small(cls, seed: int = 0, **overrides) -> "SimConfig":
-        """< 1 M points, a few seconds: 10 m drive, 2 stations, ~10 bolts."""
+        """< 1 M points, seconds: 10 m drive, 2 stations at 0.34 deg, ~25 bolts, all distractors."""
         base = dict(seed=seed, name="small", length_m=10.0, stations=2, angular_step_deg=0.34,
                     bolted_from_m=3.0, bolted_to_m=8.0)
         base.update(overrides)
@@ -115,7 +115,8 @@ class SimConfig:
 
     @classmethod
     def paper(cls, seed: int = 0, **overrides) -> "SimConfig":
-        """Paper-sized: ~20 M raw points, ~100 bolts, six sets, 40 m drive, 4 stations."""
+        """Paper-sized: ~22 M raw points, ~115 bolts (1.5 m pattern), six sets, 40 m drive,
+        4 stations at 0.095 deg (~45 raw points on a visible bolt bar)."""
         base = dict(seed=seed, name="paper", length_m=40.0, width_m=5.2, height_m=4.8,
                     wall_height_m=3.1, stations=4, angular_step_deg=0.095, bolted_from_m=2.0,
                     bolted_to_m=34.0, bolt_spacing_m=(1.5, 1.5), wall_bolt_reach_m=0.5,
