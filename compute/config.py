@@ -107,18 +107,25 @@ class JointSetsConfig:
 class JointPlanesConfig:
     min_points: int = 100  # paper, at 0.02 m voxels; scaled with density
     link_radius_m: float | None = None  # None: support radius
-    max_angle_deg: float = 20.0  # a point joins a plane only within this of the set mean
+    max_angle_deg: float = 25.0  # a plane belongs to a set only within this of its mean
     outline: str = "concave"  # concave | convex
     paper_spacing_m: float = 0.012  # spacing the paper's min_points refers to (scaled by area)
-    max_rms_m: float = 0.03  # largest rms residual of a plane fit
+    max_rms_m: float = 0.03  # largest rms residual of a plane fit (upper bound of the scaled one)
+    min_rms_m: float = 0.003  # lower bound of the scaled rms limit and inlier distance
+    rms_sigma: float = 2.2  # rms limit = this x the scan's surface noise (joints.noise_floor)
+    inlier_sigma: float = 3.0  # splitting a component: inlier distance = this x noise
+    min_purity: float = 0.85  # ... keeping inliers only where they are this share of the points
     merge_angle_deg: float = 5.0  # coplanar fragments: normals within this ...
     merge_dist_m: float = 0.05  # ... each centroid within this of the other's plane ...
-    merge_gap_m: float = 0.15  # ... and point sets closer than this are one plane
+    merge_gap_m: float = 0.06  # ... and point sets closer than this are one plane
     outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
-    min_area_m2: float = 0.0  # drop planes with a smaller outline area
-    refine_sets: bool = True  # set statistics from the points of its planes only
+    min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
+    passes: int = 2  # plane extraction passes; later ones grow about the planes' set means
+    relabel_iterations: int = 3  # set means from their planes, planes to the nearest mean
+    min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
+    min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
-    grow_angle_deg: float = 15.0  # ... whose normals are this close to the set mean
+    grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
 
     def validate(self):

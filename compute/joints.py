@@ -211,7 +211,7 @@ def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
-               max_vertices: int = 200) -> tuple[np.ndarray, float]:
+               max_vertices: int = 200, min_area: float = 0.0) -> tuple[np.ndarray, float]:
     """Outline polygon (V, 2) and area (m2) of points on a plane (M, 2).
 
     ``concave``: boundary of the alpha shape (Delaunay triangles whose edges are all
@@ -234,6 +234,8 @@ def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
                 s = s[keep]
                 d1, d2 = b[keep] - a[keep], c[keep] - a[keep]
                 area = float(0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]).sum())
+                if area < min_area:  # too small to keep: skip tracing its outline
+                    return np.zeros((0, 2)), area
                 loop = _longest_boundary_loop(s)
                 if len(loop) >= 3:
                     step = max(1, int(np.ceil(len(loop) / max_vertices)))
@@ -277,9 +279,10 @@ def _longest_boundary_loop(tris: np.ndarray) -> np.ndarray:
 
 
 def _merge_coplanar(p: np.ndarray, fits: list[PlaneFit], angle_deg: float, dist_m: float,
-                    gap_m: float) -> list[PlaneFit]:
+                    gap_m: float, max_rms_m: float = np.inf) -> list[PlaneFit]:
     """Union fragments of one face: normals within ``angle_deg``, each centroid within
-    ``dist_m`` of the other's plane, and point sets closer than ``gap_m``."""
+    ``dist_m`` of the other's plane, and point sets closer than ``gap_m``; a union whose
+    plane fit is worse than ``max_rms_m`` stays apart."""
     from scipy.spatial import cKDTree
 
     k = len(fits)
@@ -321,25 +324,136 @@ def _merge_coplanar(p: np.ndarray, fits: list[PlaneFit], angle_deg: float, dist_
             continue
         idx = np.concatenate([fits[i].idx for i in g])
         c, n, rms = fit_plane(p[idx])
-        out.append(PlaneFit(idx=idx, centroid=c, normal=n, rms=rms))
+        if rms > max_rms_m:
+            out.extend(fits[i] for i in g)
+        else:
+            out.append(PlaneFit(idx=idx, centroid=c, normal=n, rms=rms))
+    return out
+
+
+def noise_floor(eigenvalues: np.ndarray, planarity: np.ndarray, planarity_min: float = 0.8,
+                quantile: float = 25.0) -> float:
+    """Surface noise sigma (m) of a scan: a low quantile of sqrt(l3) over planar points.
+
+    sqrt(l3) at the support radius is the local rms off the tangent plane; on joint faces it
+    is scanner noise plus fine roughness, on blast-broken rock several times more. A low
+    quantile (not the median) reads the joint faces as long as a quarter of the planar
+    points lie on them. eigenvalues (N, 3), planarity (N,).
+    """
+    sel = planarity > planarity_min
+    if sel.sum() < 100:
+        return float("nan")
+    return float(np.percentile(np.sqrt(np.clip(eigenvalues[sel, 2], 0.0, None)), quantile))
+
+
+def cell_purity(p: np.ndarray, inl: np.ndarray, c: np.ndarray, n: np.ndarray, cell: float,
+                reach_m: float) -> np.ndarray:
+    """Per inlier, the share of inliers among the points over its cell (0..1).
+
+    The plane (point c (3,), unit normal n (3,)) is cut into ``cell``-sized squares; the
+    points over a square are those of ``p`` (M, 3) projecting into it within ``reach_m`` of
+    the plane. On a joint face nearly all of them are inliers (``inl``, indices into p); on
+    broken rock that the plane happens to cut, the rest of the rough surface lies just off
+    it and the share is low. Returns (len(inl),) float.
+    """
+    e1, e2 = _basis(n)
+    d = p - c
+    near = np.flatnonzero(np.abs(d @ n) <= reach_m)
+    ij = np.floor(np.stack([d[near] @ e1, d[near] @ e2], axis=1) / cell).astype(np.int64)
+    key = (ij[:, 0] - ij[:, 0].min()) * (int(np.ptp(ij[:, 1])) + 1) + (ij[:, 1] - ij[:, 1].min())
+    ukey, cell_of = np.unique(key, return_inverse=True)
+    is_in = np.zeros(len(p), dtype=bool)
+    is_in[inl] = True
+    share = np.bincount(cell_of, weights=is_in[near], minlength=len(ukey)) / np.bincount(cell_of, minlength=len(ukey))
+    out_share = np.zeros(len(p))
+    out_share[near] = share[cell_of]
+    return out_share[inl]
+
+
+def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: int, inlier_m: float,
+                    angle_deg: float, max_rms_m: float, max_planes: int = 30,
+                    hypotheses: int = 48, seed: int = 0, eval_points: int = 4000,
+                    min_purity: float = 0.0) -> list[np.ndarray]:
+    """Planes of one connected component: indices (into q) of each plane's points.
+
+    A component whose least-squares plane is good (rms <= ``max_rms_m``) is one plane.
+    Otherwise (a face joined to broken rock, or two parallel faces touching) planes are
+    taken out one at a time: the hypothesis (a point and its normal) with most points
+    within ``inlier_m`` of its plane and ``angle_deg`` of its normal wins, is refitted by
+    least squares on those points, and its largest connected piece becomes a plane;
+    repeat on the rest until no piece of ``min_points`` is left. q (M, 3), qn (M, 3).
+    """
+    c, n, rms = fit_plane(q)
+    if rms <= max_rms_m:
+        return [np.arange(len(q))]
+    rng = np.random.default_rng(seed)
+    cos_a = np.cos(np.radians(angle_deg))
+    rest = np.arange(len(q))
+    out: list[np.ndarray] = []
+    misses = 0
+    while len(rest) >= min_points and len(out) < max_planes:
+        pr, nr = q[rest], qn[rest]
+        h = rng.choice(len(rest), min(hypotheses, len(rest)), replace=False)
+        # score the hypotheses on at most eval_points of the rest (scaled counts)
+        ev = rng.choice(len(rest), eval_points, replace=False) if len(rest) > eval_points else slice(None)
+        pe, ne = pr[ev], nr[ev]
+        d = np.abs(np.einsum("hk,mk->hm", nr[h], pe) - np.einsum("hk,hk->h", nr[h], pr[h])[:, None])
+        ok = (d <= inlier_m) & (np.abs(nr[h] @ ne.T) >= cos_a)
+        best = h[int(np.argmax(ok.sum(axis=1)))]
+        c, n = pr[best], nr[best]
+        for _ in range(3):  # inliers of the plane, then refit by least squares on them
+            inl = np.flatnonzero((np.abs((pr - c) @ n) <= inlier_m) & (np.abs(nr @ n) >= cos_a))
+            if len(inl) < min_points:
+                break
+            c, n, _ = fit_plane(pr[inl])
+            if len(inl) < min_points:
+                break
+        if len(inl) < min_points:
+            break
+        dropped = inl
+        if min_purity > 0:  # drop inliers in cells the plane does not own (rough rock it cuts)
+            inl = inl[cell_purity(pr, inl, c, n, link_r, 4 * inlier_m) >= min_purity]
+        piece = inl[:0]
+        if len(inl) >= min_points:
+            lab = components(pr[inl], link_r)
+            piece = inl[lab == np.argmax(np.bincount(lab))]
+        if len(piece) >= min_points:
+            out.append(rest[piece])
+            rest = np.delete(rest, piece)
+        else:  # scattered inliers (broken rock near one plane): no plane, drop them
+            rest = np.delete(rest, dropped)
+            misses += 1
+            if misses > 3:
+                break
     return out
 
 
 def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_points: int,
-               spacing: float) -> list[PlaneFit]:
-    """Planes of one set from its points (M, 3): components, fits, checks, merge, outlines."""
+               spacing: float, pn: np.ndarray | None = None, sigma: float | None = None) -> list[PlaneFit]:
+    """Planes of one set from its points (M, 3) and their normals pn (M, 3): components,
+    split into planes (``split_component``), checks, merge, outlines. ``sigma``: the
+    scan's surface noise (``noise_floor``); inlier distance and the largest accepted rms
+    scale with it (cfg.inlier_sigma, cfg.rms_sigma), bounded by cfg.max_rms_m."""
+    if pn is None:
+        pn = np.tile(ori.unit(set_normal), (len(p), 1))
+    s = sigma if sigma is not None and np.isfinite(sigma) else cfg.max_rms_m / cfg.rms_sigma
+    max_rms = float(np.clip(cfg.rms_sigma * s, cfg.min_rms_m, cfg.max_rms_m))
+    inlier = float(np.clip(cfg.inlier_sigma * s, cfg.min_rms_m, 2 * cfg.max_rms_m))
     lab = components(p, link_r)
     counts = np.bincount(lab)
     order = np.argsort(lab, kind="stable")
     starts = np.concatenate([[0], np.cumsum(counts)])
     fits = []
     for c in np.flatnonzero(counts >= min_points):
-        idx = order[starts[c]:starts[c + 1]]
-        cen, n, rms = fit_plane(p[idx])
-        if ori.axial_angle_deg(n, set_normal) > cfg.max_angle_deg or rms > cfg.max_rms_m:
-            continue
-        fits.append(PlaneFit(idx=idx, centroid=cen, normal=n, rms=rms))
-    fits = _merge_coplanar(p, fits, cfg.merge_angle_deg, cfg.merge_dist_m, cfg.merge_gap_m)
+        comp = order[starts[c]:starts[c + 1]]
+        for sub in split_component(p[comp], pn[comp], link_r, min_points, inlier, cfg.max_angle_deg,
+                                   max_rms, seed=int(c), min_purity=cfg.min_purity):
+            idx = comp[sub]
+            cen, n, rms = fit_plane(p[idx])
+            if ori.axial_angle_deg(n, set_normal) > cfg.max_angle_deg or rms > max_rms:
+                continue
+            fits.append(PlaneFit(idx=idx, centroid=cen, normal=n, rms=rms))
+    fits = _merge_coplanar(p, fits, cfg.merge_angle_deg, cfg.merge_dist_m, cfg.merge_gap_m, max_rms)
     out = []
     for f in fits:
         e1, e2 = _basis(f.normal)
@@ -347,7 +461,7 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         uv = np.stack([d @ e1, d @ e2], axis=1)
         if bow(uv, d @ f.normal) > cfg.max_bow_m:
             continue
-        poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing)
+        poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing, min_area=cfg.min_area_m2)
         if area < cfg.min_area_m2 or len(poly) < 3:
             continue
         f.outline = f.centroid + poly[:, :1] * e1 + poly[:, 1:2] * e2
@@ -368,9 +482,39 @@ def set_spacing(normal: np.ndarray, centroids: np.ndarray, same_plane_m: float =
     return float(np.median(gaps)) if len(gaps) else None
 
 
+def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
+                   iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Set means from planes and planes to sets, alternately.
+
+    normals (P, 3), areas (P,), labels (P,) initial set per plane. Each set's mean is the
+    area-weighted orientation-tensor mean of its planes' normals (as the ground truth of a
+    fabric is defined: per face, not per scanned point); each plane then joins the
+    axially nearest mean within ``max_angle_deg`` (-1 beyond). Returns (labels (P,),
+    means (K, 3)) with K = the number of initial sets; a set left without planes keeps a
+    NaN mean.
+    """
+    k = int(labels.max()) + 1 if len(labels) else 0
+    means = np.full((k, 3), np.nan)
+    for _ in range(max(1, iterations)):
+        for j in range(k):
+            m = labels == j
+            means[j] = ori.orientation_tensor_mean(normals[m], areas[m]) if m.any() else np.nan
+        ok = np.isfinite(means[:, 0])
+        if not ok.any():
+            break
+        lab = _assign(normals, means[ok], max_angle_deg)
+        labels = np.where(lab >= 0, np.flatnonzero(ok)[np.maximum(lab, 0)], -1)
+    for j in range(k):
+        m = labels == j
+        means[j] = ori.orientation_tensor_mean(normals[m], areas[m]) if m.any() else np.nan
+    return labels, means
+
+
 def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
-    persistence_m; sets without any plane are dropped (and the rest renumbered)."""
+    persistence_m. Sets are re-estimated from their planes (``relabel_planes``); sets
+    without planes, or whose planes cover less than cfg.min_set_area_share of all plane
+    area, are dropped (and the rest renumbered by plane area)."""
     from compute.errors import InputError
     from compute.model import Plane
 
@@ -381,48 +525,77 @@ def planes_stage(ctx, cfg) -> None:
     link_r = cfg.link_radius_m or r
     # minimum size: the paper's points at its spacing, scaled to the same area at ours
     min_pts = max(10, int(round(cfg.min_points * (cfg.paper_spacing_m / ps) ** 2)))
-    plane_id = np.full(len(xyz), -1, dtype=np.int32)
-    new_set_id = np.full(len(xyz), -1, dtype=np.int32)
-    sets, planes = [], []
     nsets = len(ctx.result.sets)
     # plane members: the set's planar points plus the other flat points (curvature below
     # grow_curvature; planarity is low on voxel-aliased flat patches) whose normals are
     # nearest that set mean within grow_angle_deg
-    grow = np.flatnonzero((ctx.curvature < cfg.grow_curvature) & (ctx.set_id < 0))
+    sigma = noise_floor(ctx.eigenvalues, ctx.planarity) if ctx.eigenvalues is not None else None
+    ctx.extra["noise_sigma_m"] = sigma
+    flat = (ctx.curvature < cfg.grow_curvature) | (ctx.set_id >= 0)
     means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
-    grown = ctx.set_id.copy()
-    grown[grow] = _assign(ctx.normals[grow], means, cfg.grow_angle_deg)
-    for s in ctx.result.sets:
-        ctx.check_cancel()
-        ctx.progress("joint_planes", 0.05 + 0.9 * s.id / max(nsets, 1), f"planes of set {s.id}")
-        members = np.flatnonzero(grown == s.id)
-        fits = set_planes(xyz[members], np.array(s.normal), cfg, link_r, min_pts, ps)
-        if not fits:
-            continue
-        k = len(sets)
-        in_planes = np.concatenate([members[f.idx] for f in fits])
-        js = make_set(k, ctx.normals[in_planes]) if cfg.refine_sets else s
-        js.id = k
-        if not cfg.refine_sets:
-            js.point_count = len(members)
-        new_set_id[in_planes if cfg.refine_sets else members] = k
-        for f in fits:
+    passes = max(1, cfg.passes)
+    for it in range(passes):
+        # pass 1 grows planes about the pole-cluster means; later passes about the means
+        # of the planes found (cluster means lean towards the excavation surface, whose
+        # broken rock is planar too, and the cones about them cut off part of a set)
+        grown = np.full(len(xyz), -1, dtype=np.int32)
+        ok = np.flatnonzero(np.isfinite(means[:, 0]))
+        f_idx = np.flatnonzero(flat)
+        lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
+        grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
+        fits, first = [], []
+        for k in ok:
+            ctx.check_cancel()
+            ctx.progress("joint_planes", (it + k / max(nsets, 1)) / passes, f"planes of set {k}, pass {it + 1}")
+            members = np.flatnonzero(grown == k)
+            for f in set_planes(xyz[members], means[k], cfg, link_r, min_pts, ps,
+                                pn=ctx.normals[members], sigma=sigma):
+                f.idx = members[f.idx]  # global point indices from here on
+                fits.append(f)
+                first.append(k)
+        if fits:
+            pn = np.array([f.normal for f in fits])
+            pa = np.array([f.area for f in fits])
+            lab, pmeans = relabel_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations)
+            if len(pmeans) < nsets:
+                pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
+        else:
+            lab, pmeans = np.zeros(0, dtype=np.int64), np.full((nsets, 3), np.nan)
+            break
+        means = pmeans
+    area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
+    largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)
+    total = float(area.sum())
+    keep = [k for k in np.argsort(-area, kind="stable")
+            if area[k] > 0 and area[k] >= cfg.min_set_area_share * total
+            and largest[k] >= cfg.min_set_plane_area_m2]
+    plane_id = np.full(len(xyz), -1, dtype=np.int32)
+    new_set_id = np.full(len(xyz), -1, dtype=np.int32)
+    sets, planes = [], []
+    for k, old in enumerate(keep):
+        mine = [fits[i] for i in np.flatnonzero(lab == old)]
+        in_planes = np.concatenate([f.idx for f in mine])
+        js = make_set(k, ctx.normals[in_planes], pmeans[old])
+        new_set_id[in_planes] = k
+        for f in mine:
             pid = len(planes)
-            plane_id[members[f.idx]] = pid
+            plane_id[f.idx] = pid
             dip, dd = ori.normal_to_dip_dd(f.normal)
             planes.append(Plane(
                 id=pid, set_id=k, centroid=ctx.to_input_frame(f.centroid).tolist(),
                 normal=[float(v) for v in f.normal], dip_deg=round(float(dip), 3),
                 dip_direction_deg=round(float(dd), 3), point_count=int(len(f.idx)),
                 area_m2=round(f.area, 4), outline=ctx.to_input_frame(f.outline).round(4).tolist()))
-        js.plane_count = len(fits)
-        js.spacing_m = set_spacing(np.array(js.normal), np.array([f.centroid for f in fits]))
-        js.persistence_m = round(float(np.mean([f.extent for f in fits])), 3)
+        js.plane_count = len(mine)
+        js.spacing_m = set_spacing(np.array(js.normal), np.array([f.centroid for f in mine]))
+        js.persistence_m = round(float(np.mean([f.extent for f in mine])), 3)
         sets.append(js)
     dropped = nsets - len(sets)
     if dropped:
-        ctx.result.messages.append(f"{dropped} pole cluster(s) without any joint plane of at least "
-                                   f"{min_pts} points were dropped (not planar rock)")
+        ctx.result.messages.append(
+            f"{dropped} pole cluster(s) dropped: no joint plane of at least {min_pts} points, or "
+            f"their planes cover less than {cfg.min_set_area_share:.0%} of the plane area, or none is "
+            f"{cfg.min_set_plane_area_m2} m2 (not a joint set)")
     if nsets and not sets:
         ctx.result.messages.append("no joint sets: no planar rock face found (e.g. all shotcrete)")
     ctx.set_id, ctx.plane_id = new_set_id, plane_id

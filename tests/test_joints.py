@@ -157,3 +157,56 @@ def test_curved_smooth_surface_gives_no_sets(tmp_path):
     r, _ = _run(tmp_path, xyz)
     assert r.sets == []
     assert any("no joint sets" in m or "no planar rock" in m for m in r.messages)
+
+
+def _rough_patch(rng, n, size, amp, wavelength):
+    """A horizontal patch (n points, size m) undulating by ``amp`` m at ``wavelength`` m."""
+    u, v = rng.uniform(0, size, n), rng.uniform(0, size, n)
+    ph = rng.uniform(0, 2 * np.pi, 4)
+    z = amp * (np.sin(2 * np.pi * u / wavelength + ph[0]) * np.cos(2 * np.pi * v / wavelength + ph[1])
+               + 0.5 * np.sin(2 * np.pi * (u + v) / (0.37 * wavelength) + ph[2]))
+    return np.c_[u, v, z]
+
+
+def test_cell_purity_tells_a_face_from_a_plane_cutting_rough_rock():
+    from compute.joints import cell_purity, fit_plane
+
+    rng = np.random.default_rng(4)
+    face = _rough_patch(rng, 6000, 0.8, 0.0, 1.0) + rng.normal(0, 0.002, (6000, 3)) * [0, 0, 1]
+    c, n, _ = fit_plane(face)
+    assert cell_purity(face, np.arange(len(face)), c, n, 0.08, 0.03).min() == pytest.approx(1.0)
+    rock = _rough_patch(rng, 6000, 0.8, 0.02, 0.3)
+    inl = np.flatnonzero(np.abs(rock[:, 2]) <= 0.008)  # the points an 8 mm band keeps
+    assert np.median(cell_purity(rock, inl, np.zeros(3), np.array([0, 0, 1.0]), 0.08, 0.03)) < 0.7
+
+
+def test_split_component_takes_the_face_out_of_broken_rock():
+    """A smooth face (2 mm noise) touching undulating broken rock (~12 mm rms): one component
+    whose least-squares plane is poor; the split returns the face and not the rock."""
+    from compute.joints import components, split_component
+
+    rng = np.random.default_rng(5)
+    face = _rough_patch(rng, 8000, 1.0, 0.0, 1.0) + rng.normal(0, 0.002, (8000, 3)) * [0, 0, 1]
+    rock = _rough_patch(rng, 8000, 1.0, 0.02, 0.3) + [1.0, 0, 0]
+    q = np.concatenate([face, rock])
+    qn = np.tile([0.0, 0.0, 1.0], (len(q), 1))
+    assert len(np.unique(components(q, 0.05))) == 1
+    planes = split_component(q, qn, 0.05, 200, 0.008, 20.0, 0.006, min_purity=0.85)
+    assert len(planes) >= 1
+    big = max(planes, key=len)
+    assert (big < 8000).mean() > 0.97 and len(big) > 0.9 * 8000
+    # broken rock gives at most small scraps (< 5 % of it; min_area_m2 drops them)
+    assert all(len(p) < 0.05 * 8000 for p in planes if (p >= 8000).mean() > 0.5)
+
+
+def test_relabel_planes_area_weighted_mean():
+    from compute.joints import relabel_planes
+
+    a, b = ori.dip_dd_to_normal(60, 100), ori.dip_dd_to_normal(70, 100)
+    far = ori.dip_dd_to_normal(20, 300)
+    normals = np.array([a, b, b, far])
+    areas = np.array([3.0, 1.0, 1.0, 2.0])
+    lab, means = relabel_planes(normals, areas, np.array([0, 0, 1, 1]), 25.0)
+    assert lab[0] == lab[1] == lab[2] and lab[3] != lab[0]  # the stray plane joins its peers
+    dip, _ = ori.normal_to_dip_dd(means[lab[0]])
+    assert 62 < dip < 66  # 3:2 area weights between 60 and 70
