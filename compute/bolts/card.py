@@ -16,8 +16,12 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     from compute.bolts.train import loss_plot
 
     hist = meta["history"]
-    png = path.with_name("bolt-dgcnn-loss.png")
+    import os
+
+    png = path.resolve().parent.parent / "img" / "bolt-dgcnn-loss.png"  # docs/img/ beside docs/models/
+    png.parent.mkdir(parents=True, exist_ok=True)
     loss_plot(hist, png)
+    png_link = os.path.relpath(png, path.resolve().parent)
     last = hist[-1]
     n_par = sum(p.numel() for p in model.parameters())
     tail = ""
@@ -37,7 +41,7 @@ this machine's CPU by
     rocksupport train-bolts --seeds {seeds[0]}-{seeds[-1]} --val-seeds {meta['val_seeds'][0]}-{meta['val_seeds'][-1]} --epochs {meta['epochs']}
 
 ## Model
-- Input per ROI: {meta['n_points']} points sampled evenly (one per {meta['sample_voxel_m'] * 100:.0f} mm cell first) from
+- Input per ROI: {meta['n_points']} points sampled evenly (one per {meta['sample_voxel_m'] * 1000:.0f} mm cell first) from
   the ROI (sphere of {meta['roi_radius_m']} m); per point xyz minus the ROI centre divided by the radius, and
   the three eigenvalues of the full-resolution covariance within {meta['feature_radius_m']} m divided by their sum.
 - Spatial transform net on xyz, three EdgeConv blocks (k = 12, 32 channels; the first on
@@ -57,7 +61,9 @@ this machine's CPU by
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
   (>= 5 bar points) and {meta['train_free_rois']:,} none; each epoch uses every bolt ROI and a fresh
-  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs.
+  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs: every bolt ROI of the
+  validation seeds plus a fixed draw of 3 bolt-free ROIs per bolt ROI (so validation
+  precision here is optimistic; the held-out scan scores below count every ROI).
 - Augmentation: a random 3-D rotation per sample (bolts stand in roofs and walls at any
   angle), 4 mm jitter.
 - Candidate recall on these scans (bolts with >= 20 raw bar points whose bar lies >= 90 %
@@ -68,7 +74,7 @@ this machine's CPU by
 torch {meta['torch']} on 2 threads: data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
 cached per seed), training {meta['train_seconds'] / 60:.1f} min.
 
-![loss curve](bolt-dgcnn-loss.png)
+![loss curve]({png_link})
 
 | epoch | train loss | val loss | val IoU | val precision | val recall | s |
 |---|---|---|---|---|---|---|

@@ -29,9 +29,9 @@ def _seeds(text: str) -> list[int]:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=str(DEFAULT_OUT), help="weights file to write (default: the committed one)")
-    p.add_argument("--seeds", default="1000-1035", help="training simulator seeds, e.g. 1000-1035")
-    p.add_argument("--val-seeds", default="1090-1093", help="validation seeds (also disjoint from evaluation)")
-    p.add_argument("--epochs", type=int, default=14)
+    p.add_argument("--seeds", default="1000-1007", help="training simulator seeds, e.g. 1000-1035")
+    p.add_argument("--val-seeds", default="1090", help="validation seeds (also disjoint from evaluation)")
+    p.add_argument("--epochs", type=int, default=5)
     p.add_argument("--n-points", type=int, default=512, help="points per ROI sample")
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=2e-3)
@@ -47,7 +47,7 @@ def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
     """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
     import numpy as np
 
-    f = cache / f"{kind}_{seed}_r{bcfg.roi_radius_m}_f{bcfg.roi_feature_radius_m}_v2.npz"
+    f = cache / f"{kind}_{seed}_r{bcfg.roi_radius_m}_f{bcfg.roi_feature_radius_m}_v3.npz"
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files}
@@ -113,6 +113,23 @@ def roi_split(d: dict, min_bar: int = 5):
 
 
 # ---- validation --------------------------------------------------------------------------
+def val_subset(d: dict, free_per_bolt: float = 3.0, seed: int = 7) -> dict:
+    """Seed data d restricted to its bolt ROIs plus a fixed random draw of
+    ``free_per_bolt`` bolt-free ROIs per bolt ROI (validation every epoch stays cheap)."""
+    import numpy as np
+
+    p, q = roi_split(d)
+    rng = np.random.default_rng(seed)
+    q = rng.choice(q, min(len(q), int(free_per_bolt * max(len(p), 1))), replace=False)
+    keep = np.sort(np.concatenate([p, q]))
+    mem = [d["members"][d["starts"][r]:d["starts"][r + 1]] for r in keep]
+    out = dict(d)
+    out["centres"], out["lens"] = d["centres"][keep], d["lens"][keep]
+    out["members"] = np.concatenate(mem + [np.zeros(0, np.int32)])
+    out["starts"] = np.concatenate([[0], np.cumsum(out["lens"])])
+    return out
+
+
 def point_metrics(model, data: list[dict], bcfg, n: int, voxel: float) -> dict:
     """Pool-level bar IoU/precision/recall with the inference path (plate/nut ignored)."""
     import numpy as np
@@ -139,8 +156,9 @@ def point_metrics(model, data: list[dict], bcfg, n: int, voxel: float) -> dict:
 
 # ---- training ----------------------------------------------------------------------------
 def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: int, batch: int, lr: float,
-          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print):
-    """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight)."""
+          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None):
+    """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight).
+    ``on_epoch(model, hist, pos_weight)`` runs after every epoch (checkpoints)."""
     import numpy as np
     import torch
 
@@ -206,6 +224,8 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
         log("epoch {epoch:2d}  loss {loss:.4f}  val_loss {val_loss:.4f}  val IoU {iou:.3f} P {p:.3f} R {r:.3f}  "
             "({seconds:.0f} s)".format(iou=h.get("val_iou", float("nan")), p=h.get("val_precision", float("nan")),
                                        r=h.get("val_recall", float("nan")), **h))
+        if on_epoch is not None:
+            on_epoch(model, hist, pos_weight)
     return model, hist, pos_weight
 
 
@@ -262,24 +282,32 @@ def main(args: argparse.Namespace) -> int:
     for s in seeds:
         tr.append(load_seed(s, cache, bcfg))
         print(f"seed {s}: {len(tr[-1]['lens'])} ROIs ({time.perf_counter() - t0:.0f} s)", flush=True)
-    va = [load_seed(s, cache, bcfg) for s in val_seeds]
+    va = [val_subset(load_seed(s, cache, bcfg)) for s in val_seeds]
     t_data = time.perf_counter() - t0
     t1 = time.perf_counter()
-    model, hist, pw = train(tr, va, bcfg, args.epochs, args.n_points, args.batch, args.lr, args.neg_ratio,
-                            log=lambda m: print(m, flush=True))
-    t_train = time.perf_counter() - t1
-    recall = [float(d["recall"][0]) for d in tr + va if np.isfinite(d["recall"][0])]
     pos = sum(len(roi_split(d)[0]) for d in tr)
     neg = sum(len(roi_split(d)[1]) for d in tr)
-    meta = {
-        "n_points": args.n_points, "sample_voxel_m": 0.01, "roi_radius_m": bcfg.roi_radius_m,
-        "feature_radius_m": bcfg.roi_feature_radius_m, "train_seeds": seeds, "val_seeds": val_seeds,
-        "train_rois": int(sum(len(d["lens"]) for d in tr)), "train_bolt_rois": int(pos), "train_free_rois": int(neg),
-        "val_rois": int(sum(len(d["lens"]) for d in va)), "epochs": args.epochs, "batch": args.batch, "lr": args.lr,
-        "pos_weight": pw, "history": hist, "data_seconds": t_data, "train_seconds": t_train,
-        "candidate_recall_mean": float(np.mean(recall)) if recall else None,
-        "torch": torch.__version__,
-    }
+    recall = [float(d["recall"][0]) for d in tr + va if np.isfinite(d["recall"][0])]
+
+    def meta_of(hist, pw):
+        return {
+            "n_points": args.n_points, "sample_voxel_m": 0.01, "roi_radius_m": bcfg.roi_radius_m,
+            "feature_radius_m": bcfg.roi_feature_radius_m, "train_seeds": seeds, "val_seeds": val_seeds,
+            "train_rois": int(sum(len(d["lens"]) for d in tr)), "train_bolt_rois": int(pos),
+            "train_free_rois": int(neg), "val_rois": int(sum(len(d["lens"]) for d in va)),
+            "epochs": args.epochs, "epochs_done": len(hist), "batch": args.batch, "lr": args.lr,
+            "pos_weight": pw, "history": list(hist), "data_seconds": t_data,
+            "train_seconds": time.perf_counter() - t1,
+            "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": torch.__version__,
+        }
+
+    def checkpoint(model, hist, pw):  # a usable weights file after every epoch
+        save_model(model, args.out, meta_of(hist, pw))
+
+    model, hist, pw = train(tr, va, bcfg, args.epochs, args.n_points, args.batch, args.lr, args.neg_ratio,
+                            log=lambda m: print(m, flush=True), on_epoch=checkpoint)
+    t_train = time.perf_counter() - t1
+    meta = meta_of(hist, pw)
     save_model(model, args.out, meta)
     print(f"wrote {args.out} ({Path(args.out).stat().st_size / 1e6:.2f} MB); data {t_data:.0f} s, "
           f"training {t_train:.0f} s")

@@ -1,0 +1,119 @@
+"""Held-out evaluation of the bolt stage and the seeds it reserves.
+
+``EVAL_SEEDS`` are the simulator seeds used for evaluation (every seed below 1000 is
+reserved too); ``rocksupport train-bolts`` refuses them. ``python -m
+compute.bolts.evaluate SEED ...`` simulates (or loads) each seed's scan, runs the
+pipeline up to the bolt stage with the network and the geometric baseline, and prints
+the candidate recall and both methods' scores side by side.
+"""
+from __future__ import annotations
+
+EVAL_SEEDS = tuple(range(0, 1000))  # 101, 201-203, 301, ... : everything below 1000
+
+
+def is_eval_seed(seed: int) -> bool:
+    return 0 <= int(seed) < 1000
+
+
+def roi_recall(gt_bolts, raw_xyz_local, raw_class, raw_bolt, centres, radius: float,
+               min_raw_points: int = 20, min_cover: float = 0.9) -> dict:
+    """Candidate recall: share of GT bolts with >= ``min_raw_points`` raw bar points whose
+    raw bar points lie at least ``min_cover`` inside the ROIs (spheres of ``radius`` around
+    ``centres``). raw_* (R, ...) in the detector's local frame."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from compute.model import CLASS_ID
+
+    bar = np.flatnonzero(raw_class == CLASS_ID["bolt"])
+    if len(centres):
+        d, _ = cKDTree(centres).query(raw_xyz_local[bar], k=1)
+        inside = d <= radius
+    else:
+        inside = np.zeros(len(bar), bool)
+    tot = hit = 0
+    missed = []
+    for g in gt_bolts:
+        if g.raw_point_count < min_raw_points:
+            continue
+        m = raw_bolt[bar] == g.id
+        if not m.any():
+            continue
+        tot += 1
+        if inside[m].mean() >= min_cover:
+            hit += 1
+        else:
+            missed.append(int(g.id))
+    return {"bolts": tot, "recalled": hit, "recall": hit / tot if tot else None,
+            "bar_point_coverage": float(inside.mean()) if len(bar) else None, "missed_gt_ids": missed}
+
+
+def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
+    """Pipeline up to features on GT_DIR/scan.ply once, then the bolt stage per method,
+    scored against the simulator's ground truth like ``rocksupport score``."""
+    import dataclasses
+    import time
+    from pathlib import Path
+
+    import numpy as np
+
+    from compute.bolts.stage import bolts_stage, candidates_and_rois
+    from compute.config import PipelineConfig
+    from compute.pipeline import run_pipeline
+    from compute.plyio import read_ply
+    from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth,
+                               processed_point_classes, score_bolt_points, score_bolts)
+
+    gt_dir = Path(gt_dir)
+    cfg = config or PipelineConfig()
+    t0 = time.perf_counter()
+    _, ctx = run_pipeline(gt_dir / "scan.ply", None, cfg, stop_after="features")
+    out = {"scan": str(gt_dir), "prepare_s": round(time.perf_counter() - t0, 1),
+           "points": {"raw": int(len(ctx.raw_xyz)) if ctx.raw_xyz is not None else None,
+                      "processed": int(len(ctx.xyz)), "full_resolution": int(len(ctx.clean_xyz))}}
+    gt, raw_xyz, raw_cls = load_ground_truth(gt_dir)
+    labels = read_ply(gt_dir / "labels.ply")
+    raw_bolt = np.asarray(labels["bolt_id"]).astype(np.int64)
+    cidx, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, cfg.bolts)
+    out["candidates"] = {"points": int(len(cidx)), "rois": len(rois), "pool_points": int(len(rois.pool_idx)),
+                         **roi_recall(gt.bolts, raw_xyz - ctx.offset, raw_cls, raw_bolt, rois.centres,
+                                      cfg.bolts.roi_radius_m)}
+    raw = _raw_index(raw_xyz, raw_cls)
+    gt_cls = processed_point_classes(raw[0], raw[1], ctx.to_input_frame(ctx.xyz))
+    scfg = ScoreConfig()
+    for m in methods:
+        ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
+        t0 = time.perf_counter()
+        bolts_stage(ctx, dataclasses.replace(cfg.bolts, method=m))
+        res = {"seconds": round(time.perf_counter() - t0, 2), "timings": ctx.extra.get("bolts_timings_s")}
+        s = score_bolts(gt.bolts, ctx.result.bolts, scfg, raw, _drive_length(gt))
+        s.pop("matches", None)
+        res["bolts"] = s
+        res["bolt_points"] = score_bolt_points(ctx.bolt_id, gt_cls)
+        out[m] = res
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+    import json
+
+    from compute.atomic import atomic_write_text
+
+    p = argparse.ArgumentParser(prog="python -m compute.bolts.evaluate", description=__doc__)
+    p.add_argument("gt_dirs", nargs="+", help="simulator output folders (scan.ply, labels.ply, gt.json)")
+    p.add_argument("--methods", default="dgcnn,geometric")
+    p.add_argument("--json", default=None, help="write all results to this file")
+    a = p.parse_args(argv)
+    allres = []
+    for d in a.gt_dirs:
+        r = evaluate_scan(d, tuple(a.methods.split(",")))
+        allres.append(r)
+        print(json.dumps(r, indent=1, default=str), flush=True)
+    if a.json:
+        atomic_write_text(a.json, json.dumps(allres, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
