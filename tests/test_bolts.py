@@ -250,3 +250,16 @@ def test_no_bolt_roof_gives_zero_bolts():
     cent, curv = processed(xyz)
     det = detect(cent, curv, xyz, BoltsConfig(method="geometric"))
     assert det.bolts == []
+
+
+# ---- the committed network -----------------------------------------------------------------
+def test_committed_weights_load_safely_and_are_small():
+    """The packaged weights load with weights_only=True (plain metadata) and stay small."""
+    from compute.bolts.infer import DEFAULT_WEIGHTS
+    from compute.bolts.dgcnn import load_model
+
+    assert DEFAULT_WEIGHTS.is_file()
+    assert DEFAULT_WEIGHTS.stat().st_size <= 10e6
+    model, meta = load_model(DEFAULT_WEIGHTS)
+    assert meta["n_points"] > 0 and meta["train_seeds"]
+    assert all(s >= 1000 for s in meta["train_seeds"] + meta["val_seeds"])  # disjoint from evaluation

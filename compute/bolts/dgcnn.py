@@ -114,13 +114,16 @@ def weighted_bce(logits: torch.Tensor, target: torch.Tensor, pos_weight: float,
 
 
 def save_model(model: BoltDGCNN, path, meta: dict) -> None:
-    """Weights + hyper-parameters + metadata (normalisation, training facts) in one .pt file."""
+    """Weights + hyper-parameters + metadata (normalisation, training facts) in one .pt file.
+    ``meta`` is reduced to plain JSON types so ``load_model`` can use ``weights_only=True``."""
     import io
+    import json
 
     from compute.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
     state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    meta = json.loads(json.dumps(meta, default=str))
     torch.save({"hparams": model.hparams, "state_dict": state, "meta": meta}, buf)
     atomic_write_bytes(path, buf.getvalue())
 

@@ -298,7 +298,7 @@ def main(args: argparse.Namespace) -> int:
             "epochs": args.epochs, "epochs_done": len(hist), "batch": args.batch, "lr": args.lr,
             "pos_weight": pw, "history": list(hist), "data_seconds": t_data,
             "train_seconds": time.perf_counter() - t1,
-            "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": torch.__version__,
+            "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
         }
 
     def checkpoint(model, hist, pw):  # a usable weights file after every epoch
