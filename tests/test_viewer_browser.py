@@ -16,9 +16,10 @@ from viewer.sample import OFFSET, sample_result
 
 pytestmark = pytest.mark.browser
 CHROMIUM = "/usr/bin/chromium"
+T, T_MS = 30, 30_000  # upper bounds of waits (a loaded 2-core machine), not thresholds
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
         "--disable-sync", "--no-first-run"]
-W, H = 1200, 800
+W, H = 960, 640  # software WebGL: fewer pixels, faster frames
 # viser's page also holds a 0x0 helper canvas: wait for the scene's, sized to the viewport
 SCENE_CANVAS = "Array.from(document.querySelectorAll('canvas')).some(c => c.width > 0 && c.height > 0)"
 
@@ -69,8 +70,13 @@ class Session:
     def look(self, position, look_at, up=(0.0, 0.0, 1.0)):
         """Set this client's camera and wait until the browser reports it back."""
         self.app.nav.apply(self.client, dict(position=position, look_at=look_at, up=up))
-        wait_until(lambda: np.allclose(self.client.camera.position, position, atol=1e-3), 10, "camera")
-        time.sleep(0.4)
+        wait_until(lambda: np.allclose(self.client.camera.position, position, atol=1e-3), T, "camera")
+        self.frames(3)  # the new camera has been rendered (gizmo and bolt matrices follow it)
+
+    def frames(self, n: int) -> None:
+        """Wait for n animation frames of the page (slow under software WebGL on a busy machine)."""
+        self.page.evaluate("n => new Promise(r => { const f = k => k ? requestAnimationFrame(() => f(k - 1)) : r(); f(n); })", n)
+        time.sleep(0.1)
 
     def project(self, x) -> tuple[float, float]:
         """Pixel of scene point x for the current camera (vertical fov, pinhole)."""
@@ -120,7 +126,7 @@ def fresh(model):
 def test_page_loads_with_all_panels_and_renders(session):
     page = session.page
     for tab in ("View", "Sets", "Bolts", "Design", "Stereonet"):
-        page.get_by_role("tab", name=tab).wait_for(timeout=10_000)
+        page.get_by_role("tab", name=tab).wait_for(timeout=T_MS)
     text = page.inner_text("body")
     for words in ("as-built", "proposal", "unsupported sets", "colour points by", "point size",
                   "colour bolts by", "plane opacity", "navigation"):
@@ -140,19 +146,21 @@ def test_page_loads_with_all_panels_and_renders(session):
 
 def test_clicking_a_bolt_selects_it(session, browser):
     # a second browser joins the same session (a review meeting): it sees the selection
-    watcher = browser.new_page(viewport={"width": 900, "height": 600})
-    watcher.goto(f"http://127.0.0.1:{session.app.port}/")
-    wait_until(lambda: len(session.app.server.get_clients()) == 2, 30, "second client")
-    watcher.get_by_role("tab", name="Design").click()
-    watcher.get_by_text("click a bolt to select it").wait_for(timeout=15_000)
-    target = session.view_bolt_side(3)
-    x, y = session.project(target)
-    assert 0 < x < W * 0.6 and 0 < y < H
-    session.page.mouse.click(x, y)
-    wait_until(lambda: session.app.view.selected == 3, 10, "selection of bolt 3")
-    assert "bolt 3" in session.app.gui.selection.content
-    watcher.get_by_text("bolt 3 (asBuilt)").wait_for(timeout=10_000)
-    watcher.close()
+    watcher = browser.new_page(viewport={"width": 800, "height": 600})
+    try:
+        watcher.goto(f"http://127.0.0.1:{session.app.port}/")
+        wait_until(lambda: len(session.app.server.get_clients()) == 2, T, "second client")
+        watcher.get_by_role("tab", name="Design").click()
+        watcher.get_by_text("click a bolt to select it").wait_for(timeout=T_MS)
+        target = session.view_bolt_side(3)
+        x, y = session.project(target)
+        assert 0 < x < W * 0.6 and 0 < y < H
+        session.page.mouse.click(x, y)
+        wait_until(lambda: session.app.view.selected == 3, T, "selection of bolt 3")
+        assert "bolt 3" in session.app.gui.selection.content
+        watcher.get_by_text("bolt 3 (asBuilt)").wait_for(timeout=T_MS)
+    finally:
+        watcher.close()
     assert session.app.view.gizmo is not None and session.app.view.gizmo.visible
     # the crossed planes of a selected bolt are highlighted
     session.app.select_bolt(0)
@@ -167,13 +175,12 @@ def test_walk_mode_keyboard_keeps_eye_height(session):
     s.look(along["position"], along["look_at"])
     p0 = np.asarray(s.client.camera.position, dtype=np.float64)
     s.page.mouse.move(W * 0.3, H * 0.5)
-    s.page.keyboard.down("w")  # viser's keyboard camera movement: W forward
-    time.sleep(1.5)
-    s.page.keyboard.up("w")
-    time.sleep(0.5)
-    p1 = np.asarray(s.client.camera.position, dtype=np.float64)
     d = nav.surface.drive_dir
-    assert abs((p1 - p0) @ d) > 0.3  # walked along the drive
+    s.page.keyboard.down("w")  # viser's keyboard camera movement: W forward (2 m/s of frame time)
+    try:
+        wait_until(lambda: abs((np.asarray(s.client.camera.position) - p0) @ d) > 0.5, T, "walked along the drive")
+    finally:
+        s.page.keyboard.up("w")
     wait_until(lambda: abs(s.client.camera.position[2] - nav.eye_at(*s.client.camera.position[:2])) < 0.06,
                5, "eye height kept above the floor")
 
@@ -202,7 +209,7 @@ def test_gizmo_drag_moves_and_rotates_a_bolt(session):
     a = s.project(pos + R[:, 1] * 0.8 * scale)
     b = s.project(pos + R[:, 1] * 0.8 * scale - R[:, 1] * 5.0)
     s.drag(a, b, steps=20)
-    wait_until(lambda: np.linalg.norm(m.to_scene(m.bolt(2).collar) - collar) > 1.0, 10, "bolt moved")
+    wait_until(lambda: np.linalg.norm(m.to_scene(m.bolt(2).collar) - collar) > 1.0, T, "bolt moved")
     moved = m.bolt(2)
     assert moved.status == "proposed"
     assert m.surface.tree.query(m.to_scene(moved.collar))[0] < 0.02  # collar kept on the rock
@@ -248,20 +255,27 @@ def test_add_and_remove_change_unsupported_sets(session):
     wall = s.local([-2.5, 4.0, 1.6])
     s.look(wall + np.array([3.0, 0.0, 0.1]), wall)
     s.page.mouse.click(*s.project(wall))
-    wait_until(lambda: len(m.active()) == 7, 10, "bolt added")
+    # the layout changes before the re-assessment and the panels: wait for the panels
+    wait_until(lambda: len(m.active()) == 7 and "unsupported" not in G.sets.content, T, "bolt added")
     new = [b for b in m.active() if b.status == "proposed"][0]
     assert axial_angle_deg(new.axis, m.sets[2].normal) < 1e-6
-    assert m.counts().unsupported_set_ids == []
+    assert m.counts().unsupported_set_ids == [] == fresh(m).assessment.unsupported_set_ids
     assert s.app.rock_info["plane_id"] >= -1 and "rock" in G.rock.content
     # remove the only bolt in set 1's cone through the Design tab's button
     s.app.select_bolt(5)
     s.page.get_by_role("tab", name="Design").click()
     s.page.get_by_role("button", name="remove").click()
-    wait_until(lambda: m.bolt(5).status == "removed", 10, "bolt removed")
-    assert m.counts().unsupported_set_ids == [1]
-    assert "unsupported" in G.sets.content
+    try:
+        wait_until(lambda: m.bolt(5).status == "removed" and "unsupported" in G.sets.content, T, "bolt removed")
+    except AssertionError:
+        print("DEBUG", m.bolt(5).status, m.counts(), G.sets.content, s.app.messages)
+        raise
+    assert m.counts().unsupported_set_ids == [1] == fresh(m).assessment.unsupported_set_ids
+    s.page.get_by_role("tab", name="Sets").click()
+    s.page.get_by_text("1 unsupported").wait_for(timeout=T_MS)  # the browser's sets panel shows it
+    s.page.get_by_role("tab", name="Design").click()
     s.page.get_by_role("button", name="undo").click()
-    wait_until(lambda: m.counts().unsupported_set_ids == [], 10, "undo")
+    wait_until(lambda: m.counts().unsupported_set_ids == [], T, "undo")
 
 
 def test_save_and_reload_proposal_reproduces_assessment(browser, result, tmp_path):

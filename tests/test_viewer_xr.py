@@ -16,6 +16,7 @@ from viewer.sample import sample_result
 
 pytestmark = pytest.mark.browser
 CHROMIUM = "/usr/bin/chromium"
+T, T_MS = 30, 30_000  # upper bounds of waits (a loaded 2-core machine), not thresholds
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
         "--disable-sync", "--no-first-run"]
 
@@ -68,7 +69,7 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
         viser_page.goto(f"http://127.0.0.1:{app.port}/")
         wait_until(lambda: app.server.get_clients(), 30, "viser client")
         viser_page.get_by_role("tab", name="Design").click()
-        viser_page.get_by_text("click a bolt to select it").wait_for(timeout=15_000)
+        viser_page.get_by_text("click a bolt to select it").wait_for(timeout=T_MS)
 
         # desktop Chromium without a headset: a normal 3-D view, no "Enter VR"
         page.goto(f"http://127.0.0.1:{xr.port}/")
@@ -95,13 +96,13 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
                           " d.controllers[h].position.set(...p); d.controllers[h].quaternion.set(...q); } }",
                           [hand.tolist(), aim_quaternion(direction)])
             n = page.evaluate("__xr.xrFrames")
-            page.wait_for_function(f"__xr.xrFrames > {n + 2}", timeout=10_000)
+            page.wait_for_function(f"__xr.xrFrames > {n + 2}", timeout=T_MS)
 
         pose(target - hand)
         assert bid in (page.evaluate("__xr.rayHit(0)"), page.evaluate("__xr.rayHit(1)"))
         dist = np.linalg.norm(target - hand)
         page.evaluate("window.__iwerDevice.controllers.right.updateButtonValue('trigger', 1)")
-        wait_until(lambda: app.view.selected == bid and xr.moves >= 1, 10, "select + grab reached the viewer")
+        wait_until(lambda: app.view.selected == bid and xr.moves >= 1, T, "select + grab reached the viewer")
         # sweep the ray so the grabbed point travels 5 m south (three.js +Z) along the back
         goal = target + np.array([0.0, 0.0, 5.0])
         for k in range(1, 11):
@@ -109,7 +110,7 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
             pose(hand + (p - hand) / np.linalg.norm(p - hand) * dist - hand)
             time.sleep(0.06)
         page.evaluate("window.__iwerDevice.controllers.right.updateButtonValue('trigger', 0)")
-        wait_until(lambda: xr.gestures == 1, 10, "end of the grab")
+        wait_until(lambda: xr.gestures == 1, T, "end of the grab")
         assert xr.moves >= 4  # start, several updates, end
 
         moved = model.bolt(bid)
@@ -128,11 +129,11 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
         # the viser side: the app's batched bolt mesh and the connected browser's panel follow
         k = app.view.instance_ids.index(bid)
         assert np.allclose(app.view.bolts.batched_positions[k], model.to_scene(moved.head), atol=1e-4)
-        viser_page.get_by_text(f"bolt {bid} (proposed)").wait_for(timeout=10_000)
+        viser_page.get_by_text(f"bolt {bid} (proposed)").wait_for(timeout=T_MS)
         collar_txt = f"collar {moved.collar[0]:.2f}, {moved.collar[1]:.2f}"
-        viser_page.get_by_text(collar_txt, exact=False).wait_for(timeout=10_000)
+        viser_page.get_by_text(collar_txt, exact=False).wait_for(timeout=T_MS)
         # and the headset page got the re-assessed state back
-        page.wait_for_function(f"__xr.state.moves === {xr.moves}", timeout=10_000)
+        page.wait_for_function(f"__xr.state.moves === {xr.moves}", timeout=T_MS)
         xb = page.evaluate(f"__xr.state.bolts.find(b => b.id === {bid})")
         assert xb["crossed"] == moved.crossed_plane_ids and xb["status"] == "proposed"
         assert np.allclose(xb["head"], model.to_scene(moved.head), atol=1e-3)

@@ -129,7 +129,15 @@ class SceneView:
         return heads, quat_from_z(axes), scales
 
     def refresh_bolts(self) -> None:
-        """Redraw bolts (positions, colours), highlights, labels and the gizmo pose."""
+        """Redraw bolts (positions, colours), highlights, labels and the gizmo pose.
+
+        Under the model's lock: GUI callbacks, the XR websocket and API callers run in
+        different threads, and two redraws must not interleave (one may replace the
+        batched mesh the other is writing to)."""
+        with self.model.lock:
+            self._refresh_bolts()
+
+    def _refresh_bolts(self) -> None:
         bolts = self.model.active()
         self.instance_ids = [b.id for b in bolts]
         pos, wxyz, scale = self.bolt_transforms(bolts)
