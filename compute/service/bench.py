@@ -312,13 +312,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work-dir", default=None, help="keep the server data dir and outputs here")
     p.add_argument("--cancel-stage", default="features", help="stage to cancel a job in (default features)")
     p.add_argument("--no-cancel", action="store_true", help="skip the cancel-latency figure")
+    p.add_argument("--option", action="append", default=[], metavar="STAGE.FIELD=VALUE",
+                   help="pipeline option on both sides, over the defaults (repeatable)")
     p.add_argument("--concurrent", action="store_true",
                    help="run the in-process and the service pipeline at the same time (same load on both)")
     a = p.parse_args(argv)
     if not Path(a.scan).is_file():
         print(f"service bench: {a.scan}: no such scan file", file=sys.stderr)
         return 2
-    d = bench_service(a.scan, repeats=a.repeats, work_dir=a.work_dir, concurrent=a.concurrent,
+    from compute.demo import pipeline_options
+    from compute.service.client import parse_options
+
+    options, _ = pipeline_options()
+    for stage, values in parse_options(a.option).items():
+        options.setdefault(stage, {}).update(values)
+    d = bench_service(a.scan, options=options, repeats=a.repeats, work_dir=a.work_dir, concurrent=a.concurrent,
                       cancel_stage=None if a.no_cancel else a.cancel_stage)
     for r in rows(d):
         ok = "" if r["ok"] is None else ("  ok" if r["ok"] else "  NOT MET")
