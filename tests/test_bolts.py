@@ -263,3 +263,66 @@ def test_committed_weights_load_safely_and_are_small():
     model, meta = load_model(DEFAULT_WEIGHTS)
     assert meta["n_points"] > 0 and meta["train_seeds"]
     assert all(s >= 1000 for s in meta["train_seeds"] + meta["val_seeds"])  # disjoint from evaluation
+
+
+def _rot_x90(p):
+    """Rotate points/vectors 90 deg about x: the roof (surface z = 3) becomes a wall (y = -3)."""
+    p = np.asarray(p, float)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], -1)
+
+
+@pytest.fixture(scope="module")
+def net_roof(scene):
+    from compute.bolts.stage import detect
+
+    xyz, cls, gt, cent, curv = scene
+    return detect(cent, curv, xyz, BoltsConfig(method="dgcnn")), gt
+
+
+@pytest.fixture(scope="module")
+def net_wall(scene):
+    """The same bolts standing horizontally out of a vertical wall."""
+    from compute.bolts.stage import detect
+
+    xyz, cls, gt, _, _ = scene
+    w = _rot_x90(xyz)
+    cent, curv = processed(w)
+    gt_w = [(_rot_x90(c), _rot_x90(a), e) for c, a, e in gt]
+    return detect(cent, curv, w, BoltsConfig(method="dgcnn")), gt_w
+
+
+def _match(det, collar, axis):
+    d = [np.linalg.norm(g.collar - collar) for g in det.bolts]
+    if not d or min(d) > 0.05:
+        return None
+    g = det.bolts[int(np.argmin(d))]
+    return g if float(axial_angle_deg(g.axis, axis)) < 5 else None
+
+
+@pytest.mark.parametrize("which", ["net_roof", "net_wall"])
+def test_network_finds_the_vertical_and_the_40_degree_bolt(which, request):
+    det, gt = request.getfixturevalue(which)
+    for collar, axis, exposed in gt:
+        if exposed < 0.1:  # the 7 cm stub behind its nut is not required
+            continue
+        g = _match(det, collar, axis)
+        assert g is not None, f"{which}: bolt at {collar} not found"
+        assert abs(g.exposed_length_m - exposed) < 0.02
+        assert np.dot(g.axis, axis) > 0
+    dev40 = _match(det, *gt[1][:2])
+    assert abs(dev40.roof_deviation_deg - 40) < 5
+
+
+def test_network_no_bolt_roof_gives_zero_bolts():
+    from compute.bolts.stage import detect
+
+    rng = np.random.default_rng(11)
+    xyz = make_roof(rng)
+    cent, curv = processed(xyz)
+    assert detect(cent, curv, xyz, BoltsConfig(method="dgcnn")).bolts == []
+
+
+@pytest.mark.xfail(strict=True, reason="weights v1 (5 epochs) still label plate/nut fragments as extra bolts")
+def test_network_adds_no_false_bolts(net_roof):
+    det, gt = net_roof
+    assert len(det.bolts) <= len(gt)

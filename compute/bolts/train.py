@@ -40,6 +40,13 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="folder for the per-seed labelled ROI cache")
     p.add_argument("--card", default=str(DOCS / "bolt-dgcnn.md"), help="model card to write ('' = none)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--init", default=None, help="start from these weights (continue a run) instead of at random")
+
+
+def load_model_meta(path) -> dict:
+    from compute.bolts.dgcnn import load_model
+
+    return load_model(path)[1]
 
 
 # ---- data --------------------------------------------------------------------------------
@@ -156,7 +163,7 @@ def point_metrics(model, data: list[dict], bcfg, n: int, voxel: float) -> dict:
 
 # ---- training ----------------------------------------------------------------------------
 def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: int, batch: int, lr: float,
-          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None):
+          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None, init=None):
     """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight).
     ``on_epoch(model, hist, pos_weight)`` runs after every epoch (checkpoints)."""
     import numpy as np
@@ -179,7 +186,12 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
     pos_weight = float(np.clip((1 - frac_epoch) / max(frac_epoch, 1e-6), 1.0, 50.0) ** 0.5)
     log(f"train: {len(pos)} bolt ROIs, {len(neg)} bolt-free ROIs ({n_neg}/epoch), {bar} bar points; "
         f"pos_weight {pos_weight:.2f}")
-    model = BoltDGCNN()
+    if init:
+        from compute.bolts.dgcnn import load_model
+
+        model = load_model(init)[0]
+    else:
+        model = BoltDGCNN()
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     steps = epochs * -(-(len(pos) + n_neg) // batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 1), pct_start=0.15)
@@ -295,7 +307,8 @@ def main(args: argparse.Namespace) -> int:
             "feature_radius_m": bcfg.roi_feature_radius_m, "train_seeds": seeds, "val_seeds": val_seeds,
             "train_rois": int(sum(len(d["lens"]) for d in tr)), "train_bolt_rois": int(pos),
             "train_free_rois": int(neg), "val_rois": int(sum(len(d["lens"]) for d in va)),
-            "epochs": args.epochs, "epochs_done": len(hist), "batch": args.batch, "lr": args.lr,
+            "epochs": args.epochs, "epochs_done": len(hist), "init": args.init,
+            "init_history": (load_model_meta(args.init).get("history") if args.init else None), "batch": args.batch, "lr": args.lr,
             "pos_weight": pw, "history": list(hist), "data_seconds": t_data,
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
@@ -305,7 +318,7 @@ def main(args: argparse.Namespace) -> int:
         save_model(model, args.out, meta_of(hist, pw))
 
     model, hist, pw = train(tr, va, bcfg, args.epochs, args.n_points, args.batch, args.lr, args.neg_ratio,
-                            log=lambda m: print(m, flush=True), on_epoch=checkpoint)
+                            log=lambda m: print(m, flush=True), on_epoch=checkpoint, init=args.init)
     t_train = time.perf_counter() - t1
     meta = meta_of(hist, pw)
     save_model(model, args.out, meta)
