@@ -15,8 +15,19 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     from compute.atomic import atomic_write_text
     from compute.bolts.train import loss_plot
 
-    hist = meta["history"]
     import os
+
+    # a run continued with --init carries its earlier stages: render the whole chain
+    stages = list(meta.get("stages") or []) + [{"epochs": meta["epochs"], "lr": meta["lr"], "history": meta["history"]}]
+    hist, e0 = [], 0
+    for k, st in enumerate(stages):
+        for h in st["history"]:
+            hist.append({**h, "epoch": e0 + h["epoch"], "stage": k + 1})
+        e0 += len(st["history"])
+    cmd_base = (f"rocksupport train-bolts --seeds {meta['train_seeds'][0]}-{meta['train_seeds'][-1]} "
+                f"--val-seeds {','.join(map(str, meta['val_seeds']))}")
+    cmds = "\n".join(f"    {cmd_base} --epochs {st['epochs']} --lr {st['lr']}" + (" --init <previous weights>" if k else "")
+                     for k, st in enumerate(stages))
 
     png = path.resolve().parent.parent / "img" / "bolt-dgcnn-loss.png"  # docs/img/ beside docs/models/
     png.parent.mkdir(parents=True, exist_ok=True)
@@ -29,16 +40,16 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
         tail = path.read_text().split(MARK, 1)[1]
     seeds = meta["train_seeds"]
     rows = "\n".join(
-        f"| {h['epoch']} | {h['loss']:.4f} | {h['val_loss']:.4f} | {h.get('val_iou', 0):.3f} | "
+        f"| {h['stage']} | {h['epoch']} | {h['loss']:.4f} | {h['val_loss']:.4f} | {h.get('val_iou', 0):.3f} | "
         f"{h.get('val_precision', 0):.3f} | {h.get('val_recall', 0):.3f} | {h['seconds']:.0f} |" for h in hist)
     text = f"""# Bolt segmenter: a small DGCNN
 
 Per-point bolt-bar / other segmentation of the regions of interest (ROIs) that the
 candidate filter cuts from the full-resolution cleaned cloud (`compute/bolts/`).
 Weights: `compute/bolts/weights/bolt_dgcnn.pt` ({n_par:,} parameters), trained on
-this machine's CPU by
+this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing from the previous one's weights:
 
-    rocksupport train-bolts --seeds {seeds[0]}-{seeds[-1]} --val-seeds {meta['val_seeds'][0]}-{meta['val_seeds'][-1]} --epochs {meta['epochs']}
+{cmds}
 
 ## Model
 - Input per ROI: {meta['n_points']} points sampled evenly (one per {meta['sample_voxel_m'] * 1000:.0f} mm cell first) from
@@ -70,14 +81,14 @@ this machine's CPU by
   inside the ROIs): {meta['candidate_recall_mean'] if meta['candidate_recall_mean'] is None else f"{meta['candidate_recall_mean']:.3f}"}.
 
 ## Training
-{meta['epochs']} epochs, batch {meta['batch']}, Adam with a one-cycle schedule (max lr {meta['lr']}),
+{len(hist)} epochs in all ({' + '.join(str(st['epochs']) for st in stages)}), batch {meta['batch']}, Adam with a one-cycle schedule per run (max lr {', '.join(str(st['lr']) for st in stages)}),
 torch {meta['torch']} on 2 threads: data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
-cached per seed), training {meta['train_seconds'] / 60:.1f} min.
+cached per seed), training {sum(h['seconds'] for h in hist) / 60:.1f} min (sum of epoch times).
 
 ![loss curve]({png_link})
 
-| epoch | train loss | val loss | val IoU | val precision | val recall | s |
-|---|---|---|---|---|---|---|
+| run | epoch | train loss | val loss | val IoU | val precision | val recall | s |
+|---|---|---|---|---|---|---|---|
 {rows}
 
 Validation (bar points of the validation ROIs, plate/nut ignored, inference path):

@@ -301,6 +301,12 @@ def main(args: argparse.Namespace) -> int:
     neg = sum(len(roi_split(d)[1]) for d in tr)
     recall = [float(d["recall"][0]) for d in tr + va if np.isfinite(d["recall"][0])]
 
+    earlier_stages = []
+    if args.init:
+        pm = load_model_meta(args.init)
+        earlier_stages = list(pm.get("stages") or []) + [
+            {"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", [])}]
+
     def meta_of(hist, pw):
         return {
             "n_points": args.n_points, "sample_voxel_m": 0.01, "roi_radius_m": bcfg.roi_radius_m,
@@ -308,7 +314,7 @@ def main(args: argparse.Namespace) -> int:
             "train_rois": int(sum(len(d["lens"]) for d in tr)), "train_bolt_rois": int(pos),
             "train_free_rois": int(neg), "val_rois": int(sum(len(d["lens"]) for d in va)),
             "epochs": args.epochs, "epochs_done": len(hist), "init": args.init,
-            "init_history": (load_model_meta(args.init).get("history") if args.init else None), "batch": args.batch, "lr": args.lr,
+            "stages": earlier_stages, "batch": args.batch, "lr": args.lr,
             "pos_weight": pw, "history": list(hist), "data_seconds": t_data,
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
