@@ -79,3 +79,19 @@ def test_help_is_import_light():
             "print(any(m in sys.modules for m in ('scipy', 'numba', 'fast_hdbscan', 'open3d')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_same_scan_same_results(tmp_path, run_out):
+    """Reproducible run to run (floor removal on): results.json equal apart from timings."""
+    scan = run_out[1].parent / "scan.ply"
+    cfgf = tmp_path / "o.json"
+    cfgf.write_text(json.dumps({"reports": {"enabled": False}, "usd": {"enabled": False}}))
+    docs = []
+    for k in range(2):
+        out = tmp_path / f"o{k}"
+        assert main(["run", str(scan), "-o", str(out), "--no-bolts", "-q", "--config", str(cfgf)]) == 0
+        d = json.loads((out / "results.json").read_text())
+        d.pop("timings_s")
+        docs.append(d)
+    assert docs[0] == docs[1]
+    assert (tmp_path / "o0" / "points.ply").read_bytes() == (tmp_path / "o1" / "points.ply").read_bytes()
