@@ -139,6 +139,7 @@ class BoltsConfig:
     enabled: bool = True
     method: str = "dgcnn"  # dgcnn | geometric
     curvature_percentile: float = 90.0  # paper
+    linearity_percentile: float | None = None  # also take points above this linearity percentile (bars); None: off
     roi_radius_m: float = 0.15  # paper
     min_component_points: int = 3  # at the 0.02 m voxel grid a bar keeps ~10 points
     threshold: float = 0.5  # paper: p > 0.5
@@ -158,6 +159,8 @@ class BoltsConfig:
         _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
         _check(50 <= self.curvature_percentile < 100, "bolts.curvature_percentile",
                self.curvature_percentile, "50..100")
+        _check(self.linearity_percentile is None or 50 <= self.linearity_percentile < 100,
+               "bolts.linearity_percentile", self.linearity_percentile, "None or 50..100")
         _check(0.02 <= self.roi_radius_m <= 1, "bolts.roi_radius_m", self.roi_radius_m, "0.02..1 m")
         _check(0 < self.threshold < 1, "bolts.threshold", self.threshold, "0..1")
         _check(0 < self.roi_spacing_m <= self.roi_radius_m, "bolts.roi_spacing_m", self.roi_spacing_m,

@@ -326,3 +326,18 @@ def test_network_no_bolt_roof_gives_zero_bolts():
 def test_network_adds_no_false_bolts(net_roof):
     det, gt = net_roof
     assert len(det.bolts) <= len(gt)
+
+
+def test_linearity_candidates_add_the_bar_points_that_curvature_misses():
+    from compute.bolts.candidates import candidate_components
+
+    rng = np.random.default_rng(5)
+    plane = np.c_[rng.uniform(0, 2, (2000, 2)), np.zeros(2000)]
+    bar = np.c_[np.full(10, 1.0), np.full(10, 1.0), np.linspace(0.02, 0.2, 10)]
+    xyz = np.concatenate([plane, bar])
+    curv = np.r_[rng.uniform(0, 0.1, 2000), np.full(10, 0.01)]  # the bar is not curved ...
+    lin = np.r_[rng.uniform(0, 0.5, 2000), np.full(10, 0.9)]  # ... but linear
+    idx, _ = candidate_components(xyz, curv, 90.0, 0.05, 3)
+    assert not np.isin(np.arange(2000, 2010), idx).any()
+    idx, _ = candidate_components(xyz, curv, 90.0, 0.05, 3, lin, 95.0)
+    assert np.isin(np.arange(2000, 2010), idx).all()

@@ -25,17 +25,23 @@ def radius_components(xyz: np.ndarray, link_m: float) -> np.ndarray:
 
 
 def candidate_components(xyz: np.ndarray, curvature: np.ndarray, percentile: float,
-                         link_m: float, min_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """High-curvature points grouped into components.
+                         link_m: float, min_points: int, linearity: np.ndarray | None = None,
+                         linearity_percentile: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """High-curvature points (optionally also high-linearity points) grouped into components.
 
-    xyz (N, 3), curvature (N,) -> (idx (K,) indices into xyz of kept candidate points,
-    comp (K,) component label per kept point, 0..C-1). Components below ``min_points``
-    are dropped.
+    xyz (N, 3), curvature (N,) [, linearity (N,)] -> (idx (K,) indices into xyz of kept
+    candidate points, comp (K,) component label per kept point, 0..C-1). Components below
+    ``min_points`` are dropped. At the voxel scale a bar's own points are linear rather
+    than curved (the curvature filter mostly fires on its plate), so with
+    ``linearity_percentile`` the bar points join the candidates and long bars are covered.
     """
     if len(xyz) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     thr = np.percentile(curvature, percentile)
-    idx = np.flatnonzero(curvature > thr)
+    mask = curvature > thr
+    if linearity is not None and linearity_percentile is not None:
+        mask |= linearity > np.percentile(linearity, linearity_percentile)
+    idx = np.flatnonzero(mask)
     comp = radius_components(xyz[idx], link_m)
     sizes = np.bincount(comp)
     keep = sizes[comp] >= min_points

@@ -28,10 +28,11 @@ class Detection:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-def candidates_and_rois(xyz, curvature, full_xyz, cfg) -> tuple[np.ndarray, RoiSet]:
+def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
     """Candidate points of the processed cloud and the ROIs cut around them from full_xyz."""
     idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
-                                     cfg.candidate_link_m, cfg.min_component_points)
+                                     cfg.candidate_link_m, cfg.min_component_points,
+                                     linearity, getattr(cfg, "linearity_percentile", None))
     centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
     return idx, cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
 
@@ -56,12 +57,13 @@ def _valid(g: BoltGeom, cfg) -> bool:
 
 
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
-           progress=None) -> Detection:
-    """Bolts in a processed cloud xyz (N, 3) with curvature (N,), ROIs cut from the
-    full-resolution cloud full_xyz (M, 3); all local frame, metres."""
+           progress=None, linearity=None) -> Detection:
+    """Bolts in a processed cloud xyz (N, 3) with curvature (N,) [and linearity (N,), used
+    when ``cfg.linearity_percentile`` is set], ROIs cut from the full-resolution cloud
+    full_xyz (M, 3); all local frame, metres."""
     tm = {}
     t0 = time.perf_counter()
-    cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg)
+    cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity)
     tm["candidates_rois"] = time.perf_counter() - t0
     if progress:
         progress(0.2, f"{len(rois)} ROIs from {len(cidx)} candidate points")
@@ -112,8 +114,9 @@ def bolts_stage(ctx, cfg) -> None:
     if ctx.xyz is None or ctx.curvature is None:
         raise InputError("bolts: needs the processed cloud and its curvature (features stage)")
     full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
+    lin = None if ctx.linearity is None else np.asarray(ctx.linearity)
     det = detect(ctx.xyz, np.asarray(ctx.curvature), full, cfg,
-                 progress=lambda f, m: ctx.progress("bolts", f, m))
+                 progress=lambda f, m: ctx.progress("bolts", f, m), linearity=lin)
     ctx.check_cancel()
     ctx.bolt_id = processed_labels(ctx.xyz, det, cfg.label_reach_m)
     out = []
