@@ -33,6 +33,21 @@ def wait_until(cond, timeout=15.0, what="condition"):
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
 
+def open_tab(page, name: str) -> None:
+    """Click a panel tab through the DOM: a page that is not in front may get no animation
+    frames, and Playwright's actionability checks wait for frames."""
+    page.wait_for_function(f"!!document.querySelector('[role=tab][title={name}]')", polling=250, timeout=T_MS)
+    page.evaluate("""name => { const el = document.querySelector(`[role=tab][title=${name}]`);
+        for (const t of ['pointerdown', 'mousedown', 'pointerup', 'mouseup', 'click'])
+          el.dispatchEvent(new (t.startsWith('pointer') ? PointerEvent : MouseEvent)(
+            t, {bubbles: true, cancelable: true, button: 0, isPrimary: true})); }""", name)
+
+
+def wait_text(page, text: str) -> None:
+    """Wait until the page shows ``text`` (polled by timer, not by animation frame)."""
+    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, polling=250, timeout=T_MS)
+
+
 
 @pytest.fixture(scope="module")
 def browser():
@@ -150,15 +165,15 @@ def test_clicking_a_bolt_selects_it(session, browser):
     try:
         watcher.goto(f"http://127.0.0.1:{session.app.port}/")
         wait_until(lambda: len(session.app.server.get_clients()) == 2, T, "second client")
-        watcher.get_by_role("tab", name="Design").click()
-        watcher.get_by_text("click a bolt to select it").wait_for(timeout=T_MS)
+        open_tab(watcher, "Design")
+        wait_text(watcher, "click a bolt to select it")
         target = session.view_bolt_side(3)
         x, y = session.project(target)
         assert 0 < x < W * 0.6 and 0 < y < H
         session.page.mouse.click(x, y)
         wait_until(lambda: session.app.view.selected == 3, T, "selection of bolt 3")
         assert "bolt 3" in session.app.gui.selection.content
-        watcher.get_by_text("bolt 3 (asBuilt)").wait_for(timeout=T_MS)
+        wait_text(watcher, "bolt 3 (asBuilt)")
     finally:
         watcher.close()
     assert session.app.view.gizmo is not None and session.app.view.gizmo.visible
@@ -261,6 +276,8 @@ def test_add_and_remove_change_unsupported_sets(session):
     assert axial_angle_deg(new.axis, m.sets[2].normal) < 1e-6
     assert m.counts().unsupported_set_ids == [] == fresh(m).assessment.unsupported_set_ids
     assert s.app.rock_info["plane_id"] >= -1 and "rock" in G.rock.content
+    wait_until(lambda: f"added bolt {new.id}" in s.app.messages and s.app.view.selected == new.id, T,
+               "the click handler finished (it selects the new bolt)")
     # remove the only bolt in set 1's cone through the Design tab's button
     s.app.select_bolt(5)
     s.page.get_by_role("tab", name="Design").click()

@@ -30,6 +30,21 @@ def wait_until(cond, timeout=15.0, what="condition"):
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
 
+def open_tab(page, name: str) -> None:
+    """Click a panel tab through the DOM: a page that is not in front may get no animation
+    frames, and Playwright's actionability checks wait for frames."""
+    page.wait_for_function(f"!!document.querySelector('[role=tab][title={name}]')", polling=250, timeout=T_MS)
+    page.evaluate("""name => { const el = document.querySelector(`[role=tab][title=${name}]`);
+        for (const t of ['pointerdown', 'mousedown', 'pointerup', 'mouseup', 'click'])
+          el.dispatchEvent(new (t.startsWith('pointer') ? PointerEvent : MouseEvent)(
+            t, {bubbles: true, cancelable: true, button: 0, isPrimary: true})); }""", name)
+
+
+def wait_text(page, text: str) -> None:
+    """Wait until the page shows ``text`` (polled by timer, not by animation frame)."""
+    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, polling=250, timeout=T_MS)
+
+
 
 def aim_quaternion(d) -> list[float]:
     """(x, y, z, w) turning a controller's -Z onto direction d (three.js world, Y up)."""
@@ -68,8 +83,8 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
     try:
         viser_page.goto(f"http://127.0.0.1:{app.port}/")
         wait_until(lambda: app.server.get_clients(), 30, "viser client")
-        viser_page.get_by_role("tab", name="Design").click()
-        viser_page.get_by_text("click a bolt to select it").wait_for(timeout=T_MS)
+        open_tab(viser_page, "Design")
+        wait_text(viser_page, "click a bolt to select it")
 
         # desktop Chromium without a headset: a normal 3-D view, no "Enter VR"
         page.goto(f"http://127.0.0.1:{xr.port}/")
@@ -129,9 +144,9 @@ def test_xr_session_select_and_move_updates_viser_client(browser):
         # the viser side: the app's batched bolt mesh and the connected browser's panel follow
         k = app.view.instance_ids.index(bid)
         assert np.allclose(app.view.bolts.batched_positions[k], model.to_scene(moved.head), atol=1e-4)
-        viser_page.get_by_text(f"bolt {bid} (proposed)").wait_for(timeout=T_MS)
+        wait_text(viser_page, f"bolt {bid} (proposed)")
         collar_txt = f"collar {moved.collar[0]:.2f}, {moved.collar[1]:.2f}"
-        viser_page.get_by_text(collar_txt, exact=False).wait_for(timeout=T_MS)
+        wait_text(viser_page, collar_txt)
         # and the headset page got the re-assessed state back
         page.wait_for_function(f"__xr.state.moves === {xr.moves}", timeout=T_MS)
         xb = page.evaluate(f"__xr.state.bolts.find(b => b.id === {bid})")
