@@ -122,7 +122,6 @@ class JointPlanesConfig:
     min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
     passes: int = 2  # plane extraction passes; later ones grow about the planes' set means
     relabel_iterations: int = 3  # set means from their planes, planes to the nearest mean
-    set_merge_angle_deg: float = 15.0  # sets whose plane means are closer than this are one
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...

@@ -510,22 +510,6 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     return labels, means
 
 
-def _merge_close_sets(pn, pa, lab, means, cfg):
-    """Sets whose plane means lie within cfg.set_merge_angle_deg are one set (a pole
-    cluster split in two by HDBSCAN); merged by relabelling, then means re-estimated."""
-    while True:
-        ok = np.flatnonzero(np.isfinite(means[:, 0]))
-        if len(ok) < 2:
-            return lab, means
-        a = ori.axial_angle_deg(means[ok][:, None, :], means[ok][None, :, :])
-        np.fill_diagonal(a, 180.0)
-        i, j = np.unravel_index(np.argmin(a), a.shape)
-        if a[i, j] >= cfg.set_merge_angle_deg:
-            return lab, means
-        lab = np.where(lab == ok[j], ok[i], lab)
-        lab, means = relabel_planes(pn, pa, lab, cfg.max_angle_deg, cfg.relabel_iterations)
-
-
 def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
     persistence_m. Sets are re-estimated from their planes (``relabel_planes``); sets
@@ -573,7 +557,6 @@ def planes_stage(ctx, cfg) -> None:
             pn = np.array([f.normal for f in fits])
             pa = np.array([f.area for f in fits])
             lab, pmeans = relabel_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations)
-            lab, pmeans = _merge_close_sets(pn, pa, lab, pmeans, cfg)
             if len(pmeans) < nsets:
                 pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         else:

@@ -210,16 +210,3 @@ def test_relabel_planes_area_weighted_mean():
     assert lab[0] == lab[1] == lab[2] and lab[3] != lab[0]  # the stray plane joins its peers
     dip, _ = ori.normal_to_dip_dd(means[lab[0]])
     assert 62 < dip < 66  # 3:2 area weights between 60 and 70
-
-
-def test_close_sets_merge():
-    from compute.joints import _merge_close_sets
-
-    cfg = JointPlanesConfig()
-    pn = np.array([ori.dip_dd_to_normal(d, dd) for d, dd in [(62, 310), (64, 312), (74, 306), (76, 308), (30, 110)]])
-    pa = np.ones(5)
-    lab, means = _merge_close_sets(pn, pa, np.array([0, 0, 1, 1, 2]), np.array(
-        [ori.dip_dd_to_normal(63, 311), ori.dip_dd_to_normal(75, 307), ori.dip_dd_to_normal(30, 110)]), cfg)
-    assert lab[0] == lab[1] == lab[2] == lab[3] != lab[4]  # 12 deg apart: one set
-    dip, _ = ori.normal_to_dip_dd(means[lab[0]])
-    assert 67 < dip < 71
