@@ -93,7 +93,7 @@ class JointSetsConfig:
     max_cluster_points: int = 60_000  # subsample for clustering, labels transferred
     merge_angle_deg: float = 10.0  # merge clusters whose axial means are closer than this
     min_cluster_floor: int = 50  # lower bound of the scaled min_cluster_size
-    cluster_selection: str = "eom"  # HDBSCAN cluster selection: eom | leaf
+    cluster_selection: str = "leaf"  # HDBSCAN cluster selection: eom | leaf (eom merged sets on s202, s203)
     assign_angle_deg: float = 15.0  # planar points join the nearest set mean within this
     refine_iterations: int = 2  # re-estimate means from the assigned points this often
 
