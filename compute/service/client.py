@@ -17,6 +17,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from compute.atomic import sha256_file
+
 CHUNK = 1 << 20
 TERMINAL = ("DONE", "FAILED", "CANCELLED")
 
@@ -33,12 +35,6 @@ def _wrap(e) -> ServiceError:
     return ServiceError(e.code(), e.details() or "")
 
 
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(CHUNK):
-            h.update(block)
-    return h.hexdigest()
 
 
 class Client:

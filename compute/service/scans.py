@@ -16,6 +16,7 @@ from typing import Iterable
 
 import grpc
 
+from compute.atomic import sha256_file
 from compute.errors import InputError
 from compute.service import errors as se
 from compute.service import sniff
@@ -29,12 +30,6 @@ def upload_id(sha256: str) -> str:
     return f"u{sha256[:24]}"
 
 
-def sha256_file(path: Path, bufsize: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(bufsize):
-            h.update(block)
-    return h.hexdigest()
 
 
 class Scans:
