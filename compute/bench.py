@@ -30,7 +30,7 @@ DEFAULT_SCAN = Path("data/sim_paper_s201/scan.ply")
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("scan", nargs="?", default=str(DEFAULT_SCAN),
-                   help=f"scan to time (default {DEFAULT_SCAN}; make it with "
+                   help=f"scan to time (default {DEFAULT_SCAN}, simulated there first if missing: "
                         "`rocksupport simulate data/sim_paper_s201 --preset paper --seed 201`)")
     p.add_argument("--sections", default="structure,plain,bolts,assessment,usd",
                    help="comma list of structure, plain, bolts, assessment, usd")
@@ -242,6 +242,13 @@ def main(args) -> int:
     from compute.errors import InputError
 
     scan = Path(args.scan)
+    if not scan.exists() and scan == DEFAULT_SCAN:
+        # a fresh checkout: make the paper-sized drive once (about a minute of CPU, 5.8 GB peak)
+        from compute.synthetic.config import SimConfig
+        from compute.synthetic.simulate import simulate, write_sim
+
+        print(f"bench: simulating the paper-sized drive into {scan.parent} (seed 201) ...", flush=True)
+        write_sim(scan.parent, simulate(SimConfig.paper(seed=201)))
     if not scan.exists():
         raise InputError(f"bench scan {scan} does not exist; make it with `rocksupport simulate "
                          f"{scan.parent} --preset paper --seed 201` or name another scan")
