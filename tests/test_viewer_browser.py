@@ -21,18 +21,6 @@ from browser_util import ARGS, CHROMIUM, SCENE_CANVAS, T, T_MS, H, W, open_tab, 
 
 
 @pytest.fixture(scope="module")
-def browser():
-    pw = pytest.importorskip("playwright.sync_api")
-    import os
-    if not os.path.exists(CHROMIUM):
-        pytest.skip("no /usr/bin/chromium")
-    with pw.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
-
-
-@pytest.fixture(scope="module")
 def result():
     return sample_result(n_points=30_000, seed=1)
 

@@ -31,18 +31,6 @@ def aim_quaternion(d) -> list[float]:
     return (q / np.linalg.norm(q)).tolist()
 
 
-@pytest.fixture(scope="module")
-def browser():
-    pw = pytest.importorskip("playwright.sync_api")
-    import os
-    if not os.path.exists(CHROMIUM):
-        pytest.skip("no /usr/bin/chromium")
-    with pw.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
-        yield b
-        b.close()
-
-
 def test_xr_session_select_and_move_updates_viser_client(browser):
     from viewer.xr.server import NODE, XRServer
     if not (NODE / "iwer" / "build" / "iwer.module.js").is_file():
