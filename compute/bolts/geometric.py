@@ -30,10 +30,14 @@ def predict_pool(rois: RoiSet, linearity_min: float = 0.6, link_m: float = 0.02,
     from scipy.spatial import cKDTree
 
     tree = cKDTree(rois.pool_xyz)
-    for c in range(lab.max() + 1):
-        pts = rois.pool_xyz[cand[lab == c]]
-        if len(pts) < min_points:
+    # group the candidate points by component once (a `lab == c` mask per component is
+    # O(components x points): it never finished on a paper-sized scan)
+    order = np.argsort(lab, kind="stable")
+    bounds = np.flatnonzero(np.diff(lab[order])) + 1
+    for members in np.split(order, bounds):
+        if len(members) < min_points:
             continue
+        pts = rois.pool_xyz[cand[members]]
         ctr, d = fit_line(pts)
         rad = _line_dist(pts, ctr, d)
         t = (pts - ctr) @ d
