@@ -17,7 +17,7 @@ import pytest
 
 from compute import model as m
 from compute.service.client import ServiceError
-from compute.service.testing import ServerProcess, comparable, sim_scan
+from compute.service.testing import ServerProcess, comparable, serving, sim_scan
 from rocksupport.v1 import service_pb2 as spb
 
 # geometric bolts (no trained weights needed), no reports/USD: a job takes seconds here
@@ -33,13 +33,8 @@ def state(x) -> str:
 def env(tmp_path_factory):
     base = tmp_path_factory.mktemp("svc_jobs")
     scan = sim_scan(base / "sim", seed=3)
-    srv = ServerProcess(base / "data", jobs=2)
-    srv.start()
-    c = srv.client()
-    c.wait_ready()
-    yield {"base": base, "scan": scan, "srv": srv, "c": c, "data": base / "data"}
-    c.close()
-    srv.stop()
+    with serving(ServerProcess(base / "data", jobs=2)) as (srv, c):
+        yield {"base": base, "scan": scan, "srv": srv, "c": c, "data": base / "data"}
     shutil.rmtree(base, ignore_errors=True)
 
 

@@ -17,7 +17,7 @@ import pytest
 
 from compute.plyio import write_ply
 from compute.service.client import Client, ServiceError
-from compute.service.testing import ServerProcess
+from compute.service.testing import ServerProcess, serving
 from rocksupport.v1 import service_pb2 as spb
 
 MiB = 1 << 20
@@ -65,12 +65,8 @@ def env(tmp_path_factory):
     os.symlink(base / "outside" / "secret.ply", roots / "link.ply")
     (roots / "garbage.ply").write_bytes(os.urandom(5000))
     srv = ServerProcess(base / "data", "--scan-root", str(roots), "--max-upload-mb", "120", jobs=1)
-    srv.start()
-    client = srv.client()
-    client.wait_ready()
-    yield {"base": base, "roots": roots, "srv": srv, "c": client, "data": base / "data"}
-    client.close()
-    srv.stop()
+    with serving(srv) as (srv, client):
+        yield {"base": base, "roots": roots, "srv": srv, "c": client, "data": base / "data"}
     shutil.rmtree(base, ignore_errors=True)
 
 

@@ -6,6 +6,7 @@ does not exit in time). Children of the server (its workers) are listed for chec
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -97,6 +98,19 @@ class ServerProcess:
             self.stop()
         finally:
             self.kill()
+
+
+@contextlib.contextmanager
+def serving(srv: ServerProcess):
+    """Start ``srv``, yield ``(srv, client)`` once health says SERVING; close and stop after."""
+    srv.start()
+    client = srv.client()
+    try:
+        client.wait_ready()
+        yield srv, client
+    finally:
+        client.close()
+        srv.stop()
 
 
 def sim_scan(out_dir: str | Path, seed: int = 3, **overrides) -> Path:
