@@ -4,8 +4,8 @@ same prepared scan, side by side.
 ``bench_bolts(scan)`` runs the pipeline up to the features stage once (the bolt stage's
 inputs: processed cloud, curvature, full-resolution cleaned cloud), then the bolt stage
 with each method and returns plain numbers (seconds, per-step timings, ROI and bolt
-counts). The network's weights are loaded (and its first forward pass run) before the
-clock starts, as in a warm worker; that one-off cost is reported separately.
+counts). The network's weights are loaded before the clock starts, as in a warm worker;
+that one-off cost is reported separately.
 """
 from __future__ import annotations
 
@@ -52,15 +52,23 @@ def bench_bolts(scan: str | Path, methods=("dgcnn", "geometric"), config=None, r
     (see ``bench_prepared``); adds the raw/processed/full-resolution point counts."""
     import torch
 
-    from compute.pipeline import run_pipeline
-
     torch.set_num_threads(2)
-    _, ctx = run_pipeline(scan, None, config, stop_after="features")
+    ctx, points = prepare(scan, config)
     res = bench_prepared(ctx.xyz, ctx.curvature, ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz,
                          methods, cfg=getattr(config, "bolts", None), repeat=repeat)
-    res["points"] = {"raw": int(ctx.result.input.points_raw), "processed": int(len(ctx.xyz)),
-                     "full_resolution": int(len(ctx.clean_xyz)) if ctx.clean_xyz is not None else None}
+    res["points"] = points
     return res
+
+
+def prepare(scan: str | Path, config=None):
+    """The bolt stage's inputs: the pipeline on ``scan`` up to features -> (Context, point
+    counts {raw, processed, full_resolution}). Shared with ``compute.bolts.evaluate``."""
+    from compute.pipeline import run_pipeline
+
+    _, ctx = run_pipeline(scan, None, config, stop_after="features")
+    points = {"raw": int(ctx.result.input.points_raw), "processed": int(len(ctx.xyz)),
+              "full_resolution": int(len(ctx.clean_xyz)) if ctx.clean_xyz is not None else None}
+    return ctx, points
 
 
 if __name__ == "__main__":  # python -m compute.bolts.bench SCAN

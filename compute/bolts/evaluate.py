@@ -57,9 +57,9 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
 
     import numpy as np
 
+    from compute.bolts.bench import prepare
     from compute.bolts.stage import bolts_stage, candidates_and_rois
     from compute.config import PipelineConfig
-    from compute.pipeline import run_pipeline
     from compute.plyio import read_ply
     from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth,
                                processed_point_classes, score_bolt_points, score_bolts)
@@ -67,10 +67,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     gt_dir = Path(gt_dir)
     cfg = config or PipelineConfig()
     t0 = time.perf_counter()
-    _, ctx = run_pipeline(gt_dir / "scan.ply", None, cfg, stop_after="features")
-    out = {"scan": str(gt_dir), "prepare_s": round(time.perf_counter() - t0, 1),
-           "points": {"raw": int(len(ctx.raw_xyz)) if ctx.raw_xyz is not None else None,
-                      "processed": int(len(ctx.xyz)), "full_resolution": int(len(ctx.clean_xyz))}}
+    ctx, points = prepare(gt_dir / "scan.ply", cfg)
+    out = {"scan": str(gt_dir), "prepare_s": round(time.perf_counter() - t0, 1), "points": points}
     gt, raw_xyz, raw_cls = load_ground_truth(gt_dir)
     labels = read_ply(gt_dir / "labels.ply")
     raw_bolt = np.asarray(labels["bolt_id"]).astype(np.int64)
