@@ -406,8 +406,6 @@ def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: in
             if len(inl) < min_points:
                 break
             c, n, _ = fit_plane(pr[inl])
-            if len(inl) < min_points:
-                break
         if len(inl) < min_points:
             break
         dropped = inl
@@ -494,20 +492,23 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     NaN mean.
     """
     k = int(labels.max()) + 1 if len(labels) else 0
-    means = np.full((k, 3), np.nan)
-    for _ in range(max(1, iterations)):
+
+    def set_means(labels):
+        means = np.full((k, 3), np.nan)
         for j in range(k):
             m = labels == j
-            means[j] = ori.orientation_tensor_mean(normals[m], areas[m]) if m.any() else np.nan
+            if m.any():
+                means[j] = ori.orientation_tensor_mean(normals[m], areas[m])
+        return means
+
+    for _ in range(max(1, iterations)):
+        means = set_means(labels)
         ok = np.isfinite(means[:, 0])
         if not ok.any():
             break
         lab = _assign(normals, means[ok], max_angle_deg)
         labels = np.where(lab >= 0, np.flatnonzero(ok)[np.maximum(lab, 0)], -1)
-    for j in range(k):
-        m = labels == j
-        means[j] = ori.orientation_tensor_mean(normals[m], areas[m]) if m.any() else np.nan
-    return labels, means
+    return labels, set_means(labels)
 
 
 def planes_stage(ctx, cfg) -> None:
