@@ -120,17 +120,28 @@ def test_candidates_cover_every_bar_point(scene):
         assert d.max() <= cfg.roi_radius_m + 1e-9
 
 
-def test_cover_chunks_label_every_point_once():
-    from compute.bolts.roi import cover_chunks
+def test_sample_roi_is_fixed_size_and_spread_evenly():
+    """The network's per-ROI sample: exactly n indices; one per occupied voxel cell before any
+    second point of a cell; every point once before any repeat."""
+    from compute.bolts.roi import sample_roi
 
     rng = np.random.default_rng(0)
-    for m in (1, 7, 512, 513, 2000):
-        ch = cover_chunks(m, 512, rng)
-        assert all(len(c) == 512 for c in ch)
-        seen = np.concatenate([np.unique(c) for c in ch])
-        assert np.array_equal(np.sort(np.unique(seen)), np.arange(m))
-        first = np.concatenate([c[: min(512, m - i * 512)] for i, c in enumerate(ch)])
-        assert np.array_equal(np.sort(first), np.arange(m))
+    # a dense patch (2000 points in one 1 cm cell) beside a sparse bar (40 points, 40 cells)
+    dense = rng.uniform(0, 0.0099, (2000, 3))
+    bar = np.c_[np.linspace(0.05, 0.445, 40), np.full(40, 0.005), np.full(40, 0.005)]
+    xyz = np.vstack([dense, bar])
+    cells = {tuple(c) for c in np.floor(xyz / 0.01).astype(int)}
+    for n in (20, 41, 512):
+        s = sample_roi(xyz, n, 0.01, rng)
+        assert len(s) == n and s.min() >= 0 and s.max() < len(xyz)
+        assert len(np.unique(s)) == n  # M >= n: no repeats
+        got = {tuple(c) for c in np.floor(xyz[s] / 0.01).astype(int)}
+        if n >= len(cells):
+            assert got == cells  # every cell (so the whole bar) is in the sample
+        else:
+            assert len(got) == n  # fewer cells than asked for: one point per cell
+    few = sample_roi(xyz[:5], 16, 0.01, rng)  # M < n: every point, then repeats
+    assert len(few) == 16 and set(few) == set(range(5))
 
 
 # ---- geometry ------------------------------------------------------------------------------

@@ -66,90 +66,17 @@ def cover_centres(pts: np.ndarray, spacing: float) -> np.ndarray:
     return np.asarray(centres)
 
 
+def label_groups(labels: np.ndarray) -> list[np.ndarray]:
+    """Indices of each label's members, labels in ascending order: labels (K,) -> list of
+    index arrays (one argsort, not a mask per label)."""
+    if len(labels) == 0:
+        return []
+    order = np.argsort(labels, kind="stable")
+    return np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
+
+
 def roi_centres(xyz: np.ndarray, idx: np.ndarray, comp: np.ndarray, spacing: float) -> np.ndarray:
     """ROI centres (R, 3) covering every candidate component (see ``cover_centres``)."""
     if len(idx) == 0:
         return np.zeros((0, 3))
-    order = np.argsort(comp, kind="stable")
-    bounds = np.flatnonzero(np.diff(comp[order])) + 1
-    out = [cover_centres(xyz[idx[g]], spacing) for g in np.split(order, bounds)]
-    return np.concatenate(out, axis=0)
-
-
-# ---- pieces: candidate components cut into ROI-sized parts, with descriptors ------------
-PIECE_FEATURES = (
-    "n", "extent", "lin_set", "plan_set", "curv_mean", "curv_max", "lin_mean", "plan_mean",
-    "prot_max", "prot_mean", "prot_out", "dens_01", "dens_02", "normal_spread", "n_comp",
-)
-
-
-def pieces(xyz: np.ndarray, idx: np.ndarray, comp: np.ndarray, piece_m: float) -> np.ndarray:
-    """Cut each candidate component into pieces of about ``piece_m``: every candidate
-    point joins its nearest greedy-cover centre within its component. -> piece (K,)."""
-    out = np.zeros(len(idx), dtype=np.int64)
-    if len(idx) == 0:
-        return out
-    order = np.argsort(comp, kind="stable")
-    bounds = np.flatnonzero(np.diff(comp[order])) + 1
-    nxt = 0
-    for g in np.split(order, bounds):
-        p = xyz[idx[g]]
-        cen = cover_centres(p, piece_m)
-        if len(cen) == 1:
-            out[g] = nxt
-        else:
-            out[g] = nxt + cKDTree(cen).query(p, k=1)[1]
-        nxt += len(cen)
-    _, out = np.unique(out, return_inverse=True)
-    return out
-
-
-def _pca(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = p.mean(0)
-    if len(p) < 3:
-        return np.array([1.0, 0.0, 0.0]), np.eye(3)
-    w, v = np.linalg.eigh(np.cov((p - c).T, bias=True))
-    return np.maximum(w[::-1], 0.0), v[:, ::-1]
-
-
-def piece_descriptors(xyz: np.ndarray, tree: cKDTree, curvature: np.ndarray, linearity: np.ndarray,
-                      planarity: np.ndarray, normals: np.ndarray, idx: np.ndarray, comp: np.ndarray,
-                      piece: np.ndarray, ring_m: tuple[float, float] = (0.2, 0.4)) -> tuple[np.ndarray, np.ndarray]:
-    """Per piece: centre (P, 3) and descriptor row (P, len(PIECE_FEATURES)).
-
-    Protrusion = distance of the piece's points from the rock plane fitted to processed
-    points in a ring of ``ring_m`` around its centre (a bar head stands 5-25 cm out).
-    """
-    P = int(piece.max()) + 1 if len(piece) else 0
-    D = np.zeros((P, len(PIECE_FEATURES)))
-    C = np.zeros((P, 3))
-    comp_size = np.bincount(comp) if len(comp) else np.zeros(0)
-    order = np.argsort(piece, kind="stable")
-    bounds = np.flatnonzero(np.diff(piece[order])) + 1
-    for k, g in enumerate(np.split(order, bounds) if P else []):
-        ii = idx[g]
-        p = xyz[ii]
-        c = p.mean(0)
-        C[k] = c
-        w, _ = _pca(p)
-        s = max(w[0], 1e-12)
-        nb = np.asarray(tree.query_ball_point(c, ring_m[1]), dtype=np.int64)
-        q = xyz[nb]
-        r = np.linalg.norm(q - c, axis=1)
-        far = q[r > ring_m[0]]
-        if len(far) >= 10:
-            fc = far.mean(0)
-            _, vf = _pca(far)
-            n = vf[:, 2]
-            if np.dot(n, c - fc) < 0:
-                n = -n
-            h = (p - fc) @ n
-            prot = (np.abs(h).max(), np.abs(h).mean(), h.max())
-        else:
-            prot = (0.0, 0.0, 0.0)
-        nn = normals[ii]
-        spread = 1.0 - np.linalg.norm(np.abs(nn.T @ nn) / len(nn), 2)
-        D[k] = [len(g), np.linalg.norm(p.max(0) - p.min(0)), (w[0] - w[1]) / s, (w[1] - w[2]) / s,
-                curvature[ii].mean(), curvature[ii].max(), linearity[ii].mean(), planarity[ii].mean(),
-                *prot, (r < 0.1).sum(), (r < 0.2).sum(), spread, comp_size[comp[g[0]]]]
-    return C, D
+    return np.concatenate([cover_centres(xyz[idx[g]], spacing) for g in label_groups(comp)], axis=0)

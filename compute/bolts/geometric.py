@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compute.bolts.candidates import radius_components
+from compute.bolts.candidates import label_groups, radius_components
 from compute.bolts.geometry import _line_dist, fit_line
 from compute.bolts.roi import RoiSet
 
@@ -30,11 +30,8 @@ def predict_pool(rois: RoiSet, linearity_min: float = 0.6, link_m: float = 0.02,
     from scipy.spatial import cKDTree
 
     tree = cKDTree(rois.pool_xyz)
-    # group the candidate points by component once (a `lab == c` mask per component is
-    # O(components x points): it never finished on a paper-sized scan)
-    order = np.argsort(lab, kind="stable")
-    bounds = np.flatnonzero(np.diff(lab[order])) + 1
-    for members in np.split(order, bounds):
+    # a `lab == c` mask per component would be O(components x points)
+    for members in label_groups(lab):
         if len(members) < min_points:
             continue
         pts = rois.pool_xyz[cand[members]]

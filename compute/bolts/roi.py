@@ -79,20 +79,6 @@ def cut_rois(full_xyz: np.ndarray, centres: np.ndarray, radius: float,
     return RoiSet(centres, radius, near[allm], pool_xyz, feat, members)
 
 
-def cover_chunks(m: int, n: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Split range(m) at random into chunks of exactly n (the last one padded with random
-    repeats), so a fixed-size network labels every one of m points exactly once."""
-    perm = rng.permutation(m)
-    k = max(1, -(-m // n))
-    chunks = []
-    for i in range(k):
-        c = perm[i * n:(i + 1) * n]
-        if len(c) < n:
-            c = np.concatenate([c, rng.choice(m, n - len(c), replace=m < n - len(c))])
-        chunks.append(c)
-    return chunks
-
-
 def sample_roi(xyz: np.ndarray, n: int, voxel_m: float, rng: np.random.Generator) -> np.ndarray:
     """n indices into xyz (M, 3) spread evenly over the ROI: one random point per cell of
     ``voxel_m`` first (a random n of those when there are more), then other points, then

@@ -32,7 +32,7 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
     """Candidate points of the processed cloud and the ROIs cut around them from full_xyz."""
     idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
                                      cfg.candidate_link_m, cfg.min_component_points,
-                                     linearity, getattr(cfg, "linearity_percentile", None))
+                                     linearity, cfg.linearity_percentile)
     centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
     return idx, cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
 
