@@ -127,10 +127,12 @@ class JointPlanesConfig:
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
+    workers: int = 0  # processes extracting the sets' planes side by side (0: all cores, 1: none)
 
     def validate(self):
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
         _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
+        _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
 
 
 @dataclass
@@ -153,6 +155,18 @@ class BoltsConfig:
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
     label_reach_m: float = 0.02  # processed point -> nearest ROI point label within this
+    # bar-piece prefilter (compute/bolts/prefilter.py): one ROI per short, straight, isolated
+    # piece of linear points instead of ROIs covering every curvature component
+    prefilter: bool = True
+    bar_linearity_percentile: float = 90.0  # linear points of the processed cloud
+    bar_min_length_m: float = 0.03  # piece extent along its line
+    bar_max_length_m: float = 0.45
+    bar_max_rms_m: float = 0.015  # RMS distance of the piece's points from its line
+    bar_core_m: float = 0.02  # full-resolution core around the piece's segment ...
+    bar_shell_inner_m: float = 0.03  # ... and the shell beside it
+    bar_shell_outer_m: float = 0.06
+    bar_min_core_points: int = 8
+    bar_max_shell_ratio: float = 0.1  # shell points / core points: a bar stands free
 
     def validate(self):
         _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
@@ -167,6 +181,15 @@ class BoltsConfig:
         _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
                self.roi_feature_radius_m, "0.005..0.2 m")
         _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
+        _check(50 <= self.bar_linearity_percentile < 100, "bolts.bar_linearity_percentile",
+               self.bar_linearity_percentile, "50..100")
+        _check(0 < self.bar_min_length_m < self.bar_max_length_m <= 2 * self.roi_radius_m + 0.2,
+               "bolts.bar_min_length_m/bar_max_length_m", (self.bar_min_length_m, self.bar_max_length_m),
+               "0 < min < max <= 2 roi_radius_m + 0.2")
+        _check(0 < self.bar_core_m <= self.bar_shell_inner_m < self.bar_shell_outer_m <= 0.3,
+               "bolts.bar_core_m/bar_shell_inner_m/bar_shell_outer_m",
+               (self.bar_core_m, self.bar_shell_inner_m, self.bar_shell_outer_m), "0 < core <= inner < outer <= 0.3 m")
+        _check(self.bar_max_shell_ratio >= 0, "bolts.bar_max_shell_ratio", self.bar_max_shell_ratio, ">= 0")
 
 
 @dataclass

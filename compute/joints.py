@@ -168,16 +168,9 @@ class PlaneFit:
 
 def components(xyz: np.ndarray, link_r: float) -> np.ndarray:
     """Connected components of points (M, 3) linked within ``link_r`` m -> labels (M,)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    from compute.neighbours import radius_components
 
-    if len(xyz) == 0:
-        return np.zeros(0, dtype=np.int64)
-    pairs = cKDTree(xyz).query_pairs(link_r, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
-                   shape=(len(xyz), len(xyz)))
-    return connected_components(g, directed=False)[1]
+    return radius_components(xyz, link_r)
 
 
 def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -248,12 +241,28 @@ def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
         return np.zeros((0, 2)), 0.0
 
 
+def _boundary_edges(tris: np.ndarray) -> np.ndarray:
+    """Directed edges (B, 2) used by exactly one triangle of a set (T, 3), in triangle order."""
+    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]).astype(np.int64)
+    n = int(e.max()) + 1 if len(e) else 1
+    key = np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1])
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    return e[cnt[inv] == 1]
+
+
 def _longest_boundary_loop(tris: np.ndarray) -> np.ndarray:
     """Vertex indices of the longest closed boundary loop of a triangle set (T, 3)."""
-    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
-    key = np.sort(e, axis=1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    bnd = e[cnt[inv.ravel()] == 1]
+    from compute.geom_kernel import longest_loop
+
+    bnd = _boundary_edges(tris)
+    if len(bnd) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return longest_loop(bnd[:, 0].copy(), bnd[:, 1].copy(), int(bnd.max()) + 1)
+
+
+def _longest_boundary_loop_reference(tris: np.ndarray) -> np.ndarray:
+    """Plain Python walk of ``_longest_boundary_loop`` (the test compares them)."""
+    bnd = _boundary_edges(tris)
     if len(bnd) == 0:
         return np.zeros(0, dtype=np.int64)
     nxt: dict[int, list[int]] = {}
@@ -511,6 +520,99 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     return labels, set_means(labels)
 
 
+def _set_planes_job(args) -> list[PlaneFit]:
+    """``set_planes`` on one set's packed arguments, on one BLAS thread (pool workers)."""
+    from threadpoolctl import threadpool_limits
+
+    p, mean, cfg, link_r, min_pts, ps, pn, sigma = args
+    with threadpool_limits(1):
+        return set_planes(p, mean, cfg, link_r, min_pts, ps, pn=pn, sigma=sigma)
+
+
+class _SetPool:
+    """Runs the sets' plane extraction side by side: in ``workers`` processes (0: one per
+    usable core) when there are at least ``min_parallel`` plane-member points, else in this
+    process. The sets are independent and the work is mostly small numpy calls under the
+    GIL, so threads do not help; forkserver processes are safe beside the service's threads
+    and numba's thread pool (a fork of them is not)."""
+
+    def __init__(self, workers: int, n_points: int, min_parallel: int = 300_000):
+        import os
+
+        n = workers if workers and workers > 0 else len(os.sched_getaffinity(0))
+        self.n = n if n_points >= min_parallel else 1
+        self._ex = None
+
+    def __enter__(self) -> "_SetPool":
+        if self.n > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("forkserver"))
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(wait=exc_type is None, cancel_futures=True)
+
+    def map_sets(self, jobs: dict, check_cancel):
+        """Yield (set, fits) for packed ``set_planes`` arguments per set, largest set first
+        (so the longest job starts at once); ``check_cancel`` runs between sets."""
+        order = sorted(jobs, key=lambda k: -len(jobs[k][0]))
+        if self._ex is None:
+            for k in order:
+                check_cancel()
+                yield k, _set_planes_job(jobs[k])
+            return
+        from concurrent.futures import as_completed
+
+        futures = {self._ex.submit(_set_planes_job, jobs[k]): k for k in order}
+        for fut in as_completed(futures):
+            check_cancel()
+            yield futures[fut], fut.result()
+
+
+def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
+    """The plane extraction passes of ``planes_stage`` -> (fits, set label per fit (P,),
+    fit areas (P,), set means from the planes (K, 3), NaN for a set without planes).
+
+    Pass 1 grows planes about the pole-cluster means; later passes about the means of the
+    planes found (cluster means lean towards the excavation surface, whose broken rock is
+    planar too, and the cones about them cut off part of a set). Sets run in ``pool``."""
+    xyz, nsets = ctx.xyz, len(means)
+    passes = max(1, cfg.passes)
+    fits, lab, pa = [], np.zeros(0, dtype=np.int64), np.zeros(0)
+    pmeans = np.full((nsets, 3), np.nan)
+    f_idx = np.flatnonzero(flat)
+    for it in range(passes):
+        grown = np.full(len(xyz), -1, dtype=np.int32)
+        ok = np.flatnonzero(np.isfinite(means[:, 0]))
+        lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
+        grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
+        members = {int(k): np.flatnonzero(grown == k) for k in ok}
+        jobs = {k: (xyz[m], means[k], cfg, link_r, min_pts, ps, ctx.normals[m], sigma)
+                for k, m in members.items()}
+        found_by_set: dict[int, list[PlaneFit]] = {}
+        for k, found in pool.map_sets(jobs, ctx.check_cancel):
+            for f in found:
+                f.idx = members[k][f.idx]  # global point indices from here on
+            found_by_set[k] = found
+            ctx.progress("joint_planes", (it + len(found_by_set) / max(len(jobs), 1)) / passes,
+                         f"planes of set {k}, pass {it + 1}")
+        # set order, not completion order: the result does not depend on the workers
+        fits = [f for k in sorted(found_by_set) for f in found_by_set[k]]
+        first = [k for k in sorted(found_by_set) for _ in found_by_set[k]]
+        if not fits:
+            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan)
+        pn = np.array([f.normal for f in fits])
+        pa = np.array([f.area for f in fits])
+        lab, pmeans = relabel_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations)
+        if len(pmeans) < nsets:
+            pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
+        means = pmeans
+    return fits, lab, pa, pmeans
+
+
 def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
     persistence_m. Sets are re-estimated from their planes (``relabel_planes``); sets
@@ -534,36 +636,8 @@ def planes_stage(ctx, cfg) -> None:
     ctx.extra["noise_sigma_m"] = sigma
     flat = (ctx.curvature < cfg.grow_curvature) | (ctx.set_id >= 0)
     means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
-    passes = max(1, cfg.passes)
-    for it in range(passes):
-        # pass 1 grows planes about the pole-cluster means; later passes about the means
-        # of the planes found (cluster means lean towards the excavation surface, whose
-        # broken rock is planar too, and the cones about them cut off part of a set)
-        grown = np.full(len(xyz), -1, dtype=np.int32)
-        ok = np.flatnonzero(np.isfinite(means[:, 0]))
-        f_idx = np.flatnonzero(flat)
-        lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
-        grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
-        fits, first = [], []
-        for k in ok:
-            ctx.check_cancel()
-            ctx.progress("joint_planes", (it + k / max(nsets, 1)) / passes, f"planes of set {k}, pass {it + 1}")
-            members = np.flatnonzero(grown == k)
-            for f in set_planes(xyz[members], means[k], cfg, link_r, min_pts, ps,
-                                pn=ctx.normals[members], sigma=sigma):
-                f.idx = members[f.idx]  # global point indices from here on
-                fits.append(f)
-                first.append(k)
-        if fits:
-            pn = np.array([f.normal for f in fits])
-            pa = np.array([f.area for f in fits])
-            lab, pmeans = relabel_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations)
-            if len(pmeans) < nsets:
-                pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
-        else:
-            lab, pmeans = np.zeros(0, dtype=np.int64), np.full((nsets, 3), np.nan)
-            break
-        means = pmeans
+    with _SetPool(cfg.workers, int(flat.sum())) as pool:
+        fits, lab, pa, pmeans = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma)
     area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
     largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)
     total = float(area.sum())

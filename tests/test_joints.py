@@ -210,3 +210,26 @@ def test_relabel_planes_area_weighted_mean():
     assert lab[0] == lab[1] == lab[2] and lab[3] != lab[0]  # the stray plane joins its peers
     dip, _ = ori.normal_to_dip_dd(means[lab[0]])
     assert 62 < dip < 66  # 3:2 area weights between 60 and 70
+
+
+def test_set_pool_processes_give_the_serial_result():
+    """The per-set plane extraction in worker processes returns what it does in-process."""
+    from compute.joints import _SetPool
+
+    xyz, sid, _, means = facets(PAPER[:3], n_per_set=2, step=0.02)
+    xyz = xyz - xyz.min(axis=0)
+    cfg = JointPlanesConfig()
+    jobs = {k: (xyz[sid == k], means[k], cfg, 0.06, 50, 0.02,
+                np.tile(means[k], ((sid == k).sum(), 1)), 0.002) for k in range(3)}
+
+    def run(workers):
+        with _SetPool(workers, len(xyz), min_parallel=0) as pool:
+            assert pool.n == workers
+            return dict(pool.map_sets(jobs, lambda: None))
+
+    serial, parallel = run(1), run(2)
+    assert sorted(serial) == sorted(parallel) == [0, 1, 2]
+    for k in serial:
+        assert len(serial[k]) == len(parallel[k]) == 2
+        for a, b in zip(serial[k], parallel[k]):
+            assert (a.idx == b.idx).all() and np.allclose(a.normal, b.normal) and a.area == b.area

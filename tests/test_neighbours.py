@@ -1,0 +1,40 @@
+"""Fast paths against their plain references: radius components, boundary loops."""
+import numpy as np
+import pytest
+
+from compute.neighbours import radius_components, radius_components_reference
+
+
+@pytest.mark.parametrize("seed,n,link", [(0, 2000, 0.05), (1, 500, 0.2), (2, 3000, 0.02)])
+def test_radius_components_match_reference(seed, n, link):
+    rng = np.random.default_rng(seed)
+    # clumps and strands at mine-grid-like offsets, plus exact-distance pairs on the boundary
+    c = rng.uniform(0, 2, (8, 3))
+    p = c[rng.integers(0, 8, n)] + rng.normal(0, 0.08, (n, 3)) + [402310.0, 7005120.0, -1240.0]
+    p = p - np.floor(p.min(0))
+    p[:10] = np.array([[0.0, 0.0, 0.0]]) + np.arange(10)[:, None] * [link, 0.0, 0.0]  # a chain at exactly link
+    a, b = radius_components_reference(p, link), radius_components(p, link)
+    assert a.max() > 0 and (a == b).all()
+
+
+def test_radius_components_edge_cases():
+    assert len(radius_components(np.zeros((0, 3)), 0.1)) == 0
+    assert (radius_components(np.zeros((5, 3)), 0.1) == 0).all()  # coincident points
+    far = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+    assert radius_components(far, 0.5).tolist() == [0, 1, 2]
+
+
+def test_boundary_loop_matches_reference():
+    from scipy.spatial import Delaunay
+
+    from compute.joints import _longest_boundary_loop, _longest_boundary_loop_reference
+
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(0, 1, (1500, 2))
+    uv = uv[(np.linalg.norm(uv - 0.5, axis=1) > 0.2) | (uv[:, 0] > 0.6)]  # a notch and a hole
+    tri = Delaunay(uv).simplices
+    a, b, c = uv[tri[:, 0]], uv[tri[:, 1]], uv[tri[:, 2]]
+    le = np.max([np.linalg.norm(a - b, axis=1), np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1)], axis=0)
+    kept = tri[le < 0.06]
+    fast, ref = _longest_boundary_loop(kept), _longest_boundary_loop_reference(kept)
+    assert len(ref) > 50 and fast.tolist() == ref.tolist()
