@@ -110,3 +110,128 @@ def longest_loop(a, b, nv):
         if m > len(best):
             best = buf[:m].copy()
     return best
+
+
+@nb.njit(parallel=True, cache=True)
+def voxel_keys(xyz, lo, size, dims, out):
+    """Linear cell key per point (N,) int64 of the grid (origin lo (3,), cell ``size``)."""
+    for i in nb.prange(len(xyz)):
+        a = np.int64(np.floor((xyz[i, 0] - lo[0]) / size))
+        b = np.int64(np.floor((xyz[i, 1] - lo[1]) / size))
+        c = np.int64(np.floor((xyz[i, 2] - lo[2]) / size))
+        a = min(max(a, 0), dims[0] - 1)  # the maximum point may round onto the far face
+        b = min(max(b, 0), dims[1] - 1)
+        c = min(max(c, 0), dims[2] - 1)
+        out[i] = (a * dims[1] + b) * dims[2] + c
+
+
+@nb.njit(cache=True)
+def radix_argsort(keys, bits):
+    """Stable argsort of non-negative int64 keys (N,) below 2**bits, 11 bits per pass."""
+    n = len(keys)
+    idx = np.arange(n)
+    ks = keys.copy()
+    tidx = np.empty(n, np.int64)
+    tks = np.empty(n, np.int64)
+    shift = 0
+    while shift < bits:
+        cnt = np.zeros(2049, np.int64)
+        for t in range(n):
+            cnt[((ks[t] >> shift) & 2047) + 1] += 1
+        for d in range(2048):
+            cnt[d + 1] += cnt[d]
+        for t in range(n):
+            d = (ks[t] >> shift) & 2047
+            p = cnt[d]
+            tidx[p] = idx[t]
+            tks[p] = ks[t]
+            cnt[d] = p + 1
+        idx, tidx = tidx, idx
+        ks, tks = tks, ks
+        shift += 11
+    return idx
+
+
+@nb.njit(cache=True)
+def group_sorted(keys, order, xyz):
+    """Voxels of points sorted by key: -> (inverse (N,), counts (V,), centroids (V, 3))."""
+    n = len(order)
+    inv = np.empty(n, np.int64)
+    nv = 0
+    prev = -1
+    for t in range(n):
+        k = keys[order[t]]
+        if t == 0 or k != prev:
+            nv += 1
+            prev = k
+        inv[order[t]] = nv - 1
+    counts = np.zeros(nv, np.int64)
+    cent = np.zeros((nv, 3))
+    for i in range(n):
+        g = inv[i]
+        counts[g] += 1
+        cent[g, 0] += xyz[i, 0]
+        cent[g, 1] += xyz[i, 1]
+        cent[g, 2] += xyz[i, 2]
+    for g in range(nv):
+        cent[g, 0] /= counts[g]
+        cent[g, 1] /= counts[g]
+        cent[g, 2] /= counts[g]
+    return inv, counts, cent
+
+
+@nb.njit(parallel=True, cache=True)
+def grid_knn_mean(data, keys, start, end, key3, dims, h, k, out):
+    """Mean distance from each point to its k nearest other points, exact, on a grid.
+
+    data (N, 3) sorted by cell (edge h); cells: sorted keys (C,), point ranges start/end
+    (C,), integer coords key3 (C, 3). A point's 27 surrounding cells hold every point
+    within h of it, so the answer is exact when its k-th distance is <= h; otherwise the
+    point gets NaN (the caller asks a KD-tree)."""
+    nc = len(keys)
+    for c in nb.prange(nc):
+        ci, cj, ck = key3[c, 0], key3[c, 1], key3[c, 2]
+        lo = np.empty(27, np.int64)
+        hi = np.empty(27, np.int64)
+        m = 0
+        for di in range(-1, 2):
+            ii = ci + di
+            if ii < 0 or ii >= dims[0]:
+                continue
+            for dj in range(-1, 2):
+                jj = cj + dj
+                if jj < 0 or jj >= dims[1]:
+                    continue
+                for dk in range(-1, 2):
+                    kk = ck + dk
+                    if kk < 0 or kk >= dims[2]:
+                        continue
+                    key = (ii * dims[1] + jj) * dims[2] + kk
+                    pos = np.searchsorted(keys, key)
+                    if pos < nc and keys[pos] == key:
+                        lo[m] = start[pos]
+                        hi[m] = end[pos]
+                        m += 1
+        best = np.empty(k + 1)
+        for i in range(start[c], end[c]):
+            px, py, pz = data[i, 0], data[i, 1], data[i, 2]
+            best[:] = np.inf  # the k + 1 smallest squared distances, self included
+            for b in range(m):
+                for j in range(lo[b], hi[b]):
+                    dx = data[j, 0] - px
+                    dy = data[j, 1] - py
+                    dz = data[j, 2] - pz
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 < best[k]:
+                        q = k
+                        while q > 0 and best[q - 1] > d2:
+                            best[q] = best[q - 1]
+                            q -= 1
+                        best[q] = d2
+            if best[k] > h * h:
+                out[i] = np.nan
+                continue
+            s = 0.0
+            for q in range(1, k + 1):
+                s += np.sqrt(best[q])
+            out[i] = s / k

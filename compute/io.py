@@ -54,7 +54,10 @@ def _validate(path: Path, xyz: np.ndarray, min_points: int) -> None:
     n = len(xyz)
     if n == 0:
         raise InputError(f"{path}: the scan holds no points")
-    bad = ~np.isfinite(xyz).all(axis=1)
+    if np.isfinite(xyz.sum()):  # fast path: a NaN or inf anywhere makes the sum non-finite
+        bad = np.zeros(0, dtype=bool)
+    else:
+        bad = ~np.isfinite(xyz).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
         raise InputError(f"{path}: {int(bad.sum())} of {n} points have non-finite coordinates "
@@ -79,7 +82,8 @@ def _read_ply(path: Path):
         xyz[:, i] = c.pop(k)
     inten = next((c[k] for k in ("intensity", "scalar_intensity", "reflectance", "scalar_Intensity")
                   if k in c), None)
-    return xyz, inten
+    # a copy, so that the file's record array (all columns) is freed
+    return xyz, None if inten is None else np.array(inten, dtype=np.float32)
 
 
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",

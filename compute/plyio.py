@@ -104,12 +104,12 @@ def read_ply(path: str | Path) -> dict[str, np.ndarray]:
                     except ValueError:
                         raise PlyError(f"{path}: malformed ascii vertex rows") from None
                     return {p: arr[:, i].astype(t) for i, (p, t) in enumerate(props)}
-                buf = f.read(dtype.itemsize * count)
-                if len(buf) < dtype.itemsize * count:
-                    got = len(buf) // dtype.itemsize
-                    raise PlyError(f"{path}: truncated: {got} of {count} vertices present")
-                rec = np.frombuffer(buf, dtype=dtype)
-                return {p: rec[p].astype(rec[p].dtype.newbyteorder("=")) for p, _ in props}
+                rec = np.fromfile(f, dtype=dtype, count=count)  # straight into the array
+                if len(rec) < count:
+                    raise PlyError(f"{path}: truncated: {len(rec)} of {count} vertices present")
+                # native-order columns are views of the one record array (no copy)
+                return {p: rec[p] if rec[p].dtype.isnative else rec[p].astype(rec[p].dtype.newbyteorder("="))
+                        for p, _ in props}
             if fmt == "ascii" or any(t == "list" for _, t in props):
                 raise PlyError(f"{path}: element {name!r} before 'vertex' cannot be skipped")
             f.seek(np.dtype([(p, t) for p, t in props]).itemsize * count, 1)

@@ -5,7 +5,7 @@ and then voxelises. Here the raw cloud is voxelised first and the statistical ou
 runs on the voxel centroids (~40x fewer points); a raw point is an outlier when its voxel
 is. ``clean_xyz`` keeps the full-resolution points of surviving voxels (bolt ROIs use it).
 
-Pure functions: ``voxel_grid``, ``statistical_outliers``, ``point_spacing``,
+Pure functions: ``voxel_grid`` (and its plain ``voxel_grid_reference``), ``statistical_outliers``, ``point_spacing``,
 ``support_radius``, ``cloth_floor``. Arrays are (N, 3) float64 in the local frame, metres.
 """
 from __future__ import annotations
@@ -16,16 +16,14 @@ from compute.errors import InputError
 
 
 # ---- pure functions ------------------------------------------------------------------
-def voxel_grid(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Voxel centroids of ``xyz`` (N, 3) at cell ``size`` m.
+def voxel_grid_reference(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Voxel centroids of ``xyz`` (N, 3) at cell ``size`` m (plain numpy: np.unique).
 
-    Returns (centroids (V, 3) float64, inverse (N,) int64 voxel of each point, counts (V,)).
+    Returns (centroids (V, 3) float64, inverse (N,) int64 voxel of each point, counts (V,)),
+    voxels in the order of their linear cell key.
     """
-    lo = xyz.min(axis=0)
+    lo, dims = _voxel_dims(xyz, size)
     ijk = np.floor((xyz - lo) / size).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
-    if float(dims[0]) * dims[1] * dims[2] > 2**62:
-        raise InputError(f"voxel grid of {size} m over an extent of {(dims * size).tolist()} m is too large")
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     del ijk
     _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
@@ -36,24 +34,97 @@ def voxel_grid(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np
     return cent, inv, counts
 
 
+def _voxel_dims(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    lo = xyz.min(axis=0)
+    dims = np.floor((xyz.max(axis=0) - lo) / size).astype(np.int64) + 1
+    if float(dims[0]) * dims[1] * dims[2] > 2**62:
+        raise InputError(f"voxel grid of {size} m over an extent of {(dims * size).tolist()} m is too large")
+    return lo, dims
+
+
+def voxel_grid(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``voxel_grid_reference``, same output, in numba: keys in one parallel pass, a radix
+    argsort, one grouping pass (no (N, 3) temporaries; ~6x faster on 20 M points)."""
+    from compute.geom_kernel import group_sorted, radix_argsort, voxel_keys
+
+    xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+    if len(xyz) == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    lo, dims = _voxel_dims(xyz, size)
+    key = np.empty(len(xyz), dtype=np.int64)
+    voxel_keys(xyz, lo, float(size), dims, key)
+    bits = max(1, int(np.ceil(np.log2(float(dims[0]) * dims[1] * dims[2]))))
+    order = radix_argsort(key, bits) if bits <= 44 else np.argsort(key, kind="stable")
+    inv, counts, cent = group_sorted(key, order, xyz)
+    return cent, inv, counts
+
+
 def voxel_mean(values: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Per-voxel mean of a per-point scalar (N,) -> (V,) float32."""
     return (np.bincount(inv, weights=values, minlength=len(counts)) / counts).astype(np.float32)
 
 
+def knn_mean_distance_reference(xyz: np.ndarray, k: int, workers: int = -1) -> np.ndarray:
+    """Mean distance (N,) from each point of ``xyz`` (N, 3) to its k nearest others (KD-tree)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=workers)
+    return d[:, 1:].mean(axis=1)
+
+
+def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.ndarray:
+    """``knn_mean_distance_reference`` on a grid of cells (numba, all cores), exact.
+
+    ``cell`` (m, default from the point spacing: ``_grid_cell``) bounds the search; points
+    whose k-th neighbour is farther than a cell (isolated points, often the outliers
+    themselves) are answered by a KD-tree."""
+    from compute.geom_kernel import grid_knn_mean, radix_argsort, voxel_keys
+
+    xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+    n = len(xyz)
+    cell = float(cell or _grid_cell(xyz, k))
+    lo, dims = _voxel_dims(xyz, cell)
+    key = np.empty(n, dtype=np.int64)
+    voxel_keys(xyz, lo, cell, dims, key)
+    bits = max(1, int(np.ceil(np.log2(float(dims[0]) * dims[1] * dims[2]))))
+    order = radix_argsort(key, bits) if bits <= 44 else np.argsort(key, kind="stable")
+    keys, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    key3 = np.stack([keys // (dims[1] * dims[2]), (keys // dims[2]) % dims[1], keys % dims[2]], axis=1)
+    out_sorted = np.empty(n)
+    grid_knn_mean(xyz[order], keys, start.astype(np.int64), (start + count).astype(np.int64),
+                  key3.astype(np.int64), dims, cell, int(k), out_sorted)
+    out = np.empty(n)
+    out[order] = out_sorted
+    far = np.flatnonzero(np.isnan(out))
+    if len(far):
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)
+        d, _ = tree.query(xyz[far], k=k + 1, workers=-1)
+        out[far] = d[:, 1:].mean(axis=1)
+    return out
+
+
+def _grid_cell(xyz: np.ndarray, k: int) -> float:
+    """Grid cell (m) for a k-NN search: the nearest-neighbour spacing of a sample times
+    ~2 sqrt(k) (on a scanned surface k neighbours lie within ~sqrt(k) spacings)."""
+    ps = point_spacing(xyz, sample=20_000)
+    return float(max(ps, 1e-6) * 2.0 * max(1.0, np.sqrt(k)))
+
+
 def statistical_outliers(xyz: np.ndarray, k: int = 6, std_ratio: float = 1.0,
-                         workers: int = -1) -> np.ndarray:
+                         workers: int = -1, cell: float | None = None) -> np.ndarray:
     """Statistical outlier removal: keep mask (N,) bool.
 
     A point is an outlier when its mean distance to its k nearest neighbours exceeds the
-    global mean of that statistic by more than ``std_ratio`` standard deviations.
+    global mean of that statistic by more than ``std_ratio`` standard deviations. Large
+    clouds use the grid search (``knn_mean_distance``, search ``cell`` m), small ones the
+    KD-tree; both give the same distances.
     """
-    from scipy.spatial import cKDTree
-
     if len(xyz) <= k:
         return np.ones(len(xyz), dtype=bool)
-    d, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=workers)
-    md = d[:, 1:].mean(axis=1)
+    md = (knn_mean_distance(xyz, k, cell) if len(xyz) > 50_000
+          else knn_mean_distance_reference(xyz, k, workers))
     return md <= md.mean() + std_ratio * md.std()
 
 
@@ -143,7 +214,8 @@ def outlier_stage(ctx, cfg) -> None:
     cent, inv, counts = voxel_grid(raw, cfg.grid_m)
     ctx.check_cancel()
     ctx.progress("outliers", 0.5, f"outlier test on {len(cent):,} voxel centroids")
-    keep_v = statistical_outliers(cent, cfg.k, cfg.std_ratio)
+    # centroids of a grid_m grid lie ~grid_m apart: a 3-cell search holds their k neighbours
+    keep_v = statistical_outliers(cent, cfg.k, cfg.std_ratio, cell=3.0 * cfg.grid_m)
     ctx.check_cancel()
     keep = keep_v[inv]
     ctx.clean_xyz = raw[keep]

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from compute.preprocess import (cloth_floor, point_spacing, statistical_outliers, support_radius,
-                                voxel_grid)
+from compute.preprocess import (cloth_floor, knn_mean_distance, knn_mean_distance_reference,
+                                point_spacing, statistical_outliers, support_radius, voxel_grid,
+                                voxel_grid_reference)
 
 
 def _surface(n=20000, seed=0):
@@ -19,6 +20,25 @@ def test_voxel_grid_centroids_and_inverse():
     assert len(cent) == 2 and sorted(cnt.tolist()) == [1, 2]
     assert inv[0] == inv[1] != inv[2]
     np.testing.assert_allclose(cent[inv[0]], [0.005, 0.005, 0.005])
+
+
+def test_voxel_grid_fast_path_equals_reference():
+    rng = np.random.default_rng(7)
+    xyz = np.concatenate([_surface(30000), rng.uniform(0, 2, (500, 3))])
+    xyz[:5] = xyz[5:10]  # duplicates
+    for size in (0.02, 0.0731):
+        for a, b in zip(voxel_grid(xyz, size), voxel_grid_reference(xyz, size)):
+            assert a.shape == b.shape and (a == b).all()
+
+
+@pytest.mark.parametrize("cell", [None, 0.01, 0.05])
+def test_grid_knn_distance_equals_kd_tree(cell):
+    """Exact at any search cell: points whose k-th neighbour is beyond it fall back."""
+    rng = np.random.default_rng(8)
+    xyz = np.concatenate([_surface(20000), rng.uniform([0, 0, -1], [2, 2, 2], (300, 3))])
+    xyz[:3] = xyz[3:6]  # duplicates give zero distances
+    a, b = knn_mean_distance(xyz, 6, cell), knn_mean_distance_reference(xyz, 6)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
 def test_outliers_removed_surface_kept():
