@@ -179,7 +179,7 @@ def bench_bolt_rows(ctx) -> list[dict]:
 
             torch.set_num_threads(2)
             full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
-            d = bench_prepared(ctx.xyz, ctx.curvature, full, methods)
+            d = bench_prepared(ctx.xyz, ctx.curvature, full, methods, linearity=ctx.linearity)
             m = d[methods[0]]
             out.append({"name": f"bolts ({methods[0]})", "seconds": m["seconds"], "rois": m["rois"],
                         "bolts": m["bolts"], "model_load_s": d.get("model_load_s")})

@@ -159,6 +159,7 @@ class BoltsConfig:
     # piece of linear points instead of ROIs covering every curvature component
     prefilter: bool = True
     bar_linearity_percentile: float = 90.0  # linear points of the processed cloud
+    bar_link_m: float = 0.05  # link radius of the pieces (processed cloud)
     bar_min_length_m: float = 0.03  # piece extent along its line
     bar_max_length_m: float = 0.45
     bar_max_rms_m: float = 0.015  # RMS distance of the piece's points from its line

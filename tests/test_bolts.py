@@ -77,12 +77,14 @@ def roof_scene(rng, bolts):
 
 
 def processed(xyz):
-    """Voxel centroids at 0.02 m and their curvature (the pipeline's processed cloud)."""
+    """Voxel centroids at 0.02 m and their curvature and linearity (the pipeline's processed
+    cloud) -> (cent, curv, lin)."""
     from compute.features import compute_features
     from compute.preprocess import voxel_grid
 
     cent, _, _ = voxel_grid(xyz, 0.02)
-    return cent, compute_features(cent, 0.058).curvature
+    f = compute_features(cent, 0.058)
+    return cent, f.curvature, f.linearity
 
 
 def tilt(deg, azimuth_deg=0.0):
@@ -98,26 +100,80 @@ BOLTS = [(0.4, 0.4, tilt(0), 0.12), (1.2, 0.5, tilt(40, 90), 0.2), (0.6, 1.2, ti
 def scene():
     rng = np.random.default_rng(7)
     xyz, cls, gt = roof_scene(rng, BOLTS)
-    cent, curv = processed(xyz)
-    return xyz, cls, gt, cent, curv
+    cent, curv, lin = processed(xyz)
+    return xyz, cls, gt, cent, curv, lin
 
 
 # ---- candidates and ROIs -------------------------------------------------------------------
-def test_candidates_cover_every_bar_point(scene):
+@pytest.mark.parametrize("prefilter", [False, True])
+def test_candidates_cover_every_bar_point(scene, prefilter):
+    """The paper's path (curvature components) covers every bar point; the bar-piece
+    prefilter covers every bar standing >= 10 cm out (not the 7 cm stub, whose 2.5 cm of
+    bar above the nut is no free-standing bar) with at most one ROI per bolt."""
     from compute.bolts.stage import candidates_and_rois
 
-    xyz, cls, gt, cent, curv = scene
-    cfg = BoltsConfig()
-    cidx, rois = candidates_and_rois(cent, curv, xyz, cfg)
+    xyz, cls, gt, cent, curv, lin = scene
+    cfg = BoltsConfig(prefilter=prefilter)
+    cidx, rois = candidates_and_rois(cent, curv, xyz, cfg, lin)
     assert 0 < len(cidx) < 0.2 * len(cent)
     covered = np.zeros(len(xyz), bool)
     covered[rois.pool_idx] = True
     bar = cls == 3
-    assert covered[bar].mean() >= 0.99
+    if prefilter:
+        assert len(rois) <= len(gt)
+        for collar, axis, exposed in gt:
+            mine = bar & (np.linalg.norm(xyz - collar, axis=1) < 0.3)
+            if exposed >= 0.1:
+                assert covered[mine].mean() >= 0.99
+    else:
+        assert covered[bar].mean() >= 0.99
     # every ROI member lies within the ROI radius of its centre
     for r, m in enumerate(rois.members):
         d = np.linalg.norm(rois.pool_xyz[m] - rois.centres[r], axis=1)
         assert d.max() <= cfg.roi_radius_m + 1e-9
+
+
+def test_prefilter_keeps_a_bar_and_rejects_a_rock_step():
+    """A 6 cm rock step (30 cm long) gives a linear ridge of processed points as straight as a bar, but
+    the rock continues beside it; the bar stands free. Only the bar's piece is kept."""
+    from compute.bolts.prefilter import bar_pieces
+
+    rng = np.random.default_rng(2)
+    g = np.arange(0, 1.2, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    z = 3.0 + np.where((x > 0.8) & (y > 0.45) & (y < 0.75), 0.06, 0.0)  # a 6 cm step along y at x = 0.8
+    rock = np.stack([x, y, z], 1)
+    riser = np.stack([np.full(1500, 0.8), rng.uniform(0.45, 0.75, 1500), rng.uniform(3.0, 3.06, 1500)], 1)
+    bar, pn = make_bolt(rng, np.array([0.35, 0.6, 3.0]), [0, 0, 1.0], 0.2)
+    full = np.concatenate([rock, riser, bar, pn])
+    cent, _, lin = processed(full)
+    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    kept = pc.centre[pc.keep]
+    assert len(kept) == 1
+    assert np.linalg.norm(kept[0, :2] - [0.35, 0.6]) < 0.03
+    # the step's edges made straight pieces that passed the shape test and were rejected
+    # only by the full-resolution shell test
+    on_step = (pc.core[:, 0] >= 0) & (pc.centre[:, 0] > 0.75)
+    assert on_step.sum() >= 2 and not pc.keep[on_step].any()
+
+
+def test_piece_lines_equal_a_plain_loop():
+    from compute.bolts.prefilter import piece_lines
+
+    rng = np.random.default_rng(4)
+    xyz = rng.normal(size=(300, 3)) * [0.1, 0.01, 0.01] + rng.integers(0, 5, (300, 1))
+    comp = rng.integers(0, 7, 300)
+    cnt, c, axis, length, rms = piece_lines(xyz, comp, 8)
+    assert cnt[7] == 0 and length[7] == 0
+    for k in range(7):
+        p = xyz[comp == k]
+        m = p.mean(0)
+        d = np.linalg.svd(p - m)[2][0]
+        t = (p - m) @ d
+        r = np.linalg.norm(p - m - np.outer(t, d), axis=1)
+        assert cnt[k] == len(p)
+        assert np.allclose(c[k], m) and abs(abs(axis[k] @ d) - 1) < 1e-9
+        assert np.isclose(length[k], np.ptp(t)) and np.isclose(rms[k], np.sqrt(np.mean(r ** 2)))
 
 
 def test_sample_roi_is_fixed_size_and_spread_evenly():
@@ -150,7 +206,7 @@ def test_geometry_of_true_bar_points(scene):
 
     from compute.bolts.geometry import bolt_geometry
 
-    xyz, cls, gt, cent, curv = scene
+    xyz, cls, gt, cent, curv, lin = scene
     tree = cKDTree(cent)
     bar_pts = xyz[cls == 3]
     from compute.bolts.candidates import radius_components
@@ -239,8 +295,8 @@ def test_edgeconv_split_equals_the_plain_edge_mlp():
 def test_geometric_baseline_finds_vertical_and_40_degree_bolts(scene):
     from compute.bolts.stage import detect
 
-    xyz, cls, gt, cent, curv = scene
-    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"))
+    xyz, cls, gt, cent, curv, lin = scene
+    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"), linearity=lin)
     found = 0
     for collar, axis, exposed in gt:
         d = [np.linalg.norm(g.collar - collar) for g in det.bolts]
@@ -258,8 +314,8 @@ def test_no_bolt_roof_gives_zero_bolts():
 
     rng = np.random.default_rng(11)
     xyz = make_roof(rng)
-    cent, curv = processed(xyz)
-    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"))
+    cent, curv, lin = processed(xyz)
+    det = detect(cent, curv, xyz, BoltsConfig(method="geometric"), linearity=lin)
     assert det.bolts == []
 
 
@@ -286,8 +342,8 @@ def _rot_x90(p):
 def net_roof(scene):
     from compute.bolts.stage import detect
 
-    xyz, cls, gt, cent, curv = scene
-    return detect(cent, curv, xyz, BoltsConfig(method="dgcnn")), gt
+    xyz, cls, gt, cent, curv, lin = scene
+    return detect(cent, curv, xyz, BoltsConfig(method="dgcnn"), linearity=lin), gt
 
 
 @pytest.fixture(scope="module")
@@ -295,11 +351,11 @@ def net_wall(scene):
     """The same bolts standing horizontally out of a vertical wall."""
     from compute.bolts.stage import detect
 
-    xyz, cls, gt, _, _ = scene
+    xyz, cls, gt = scene[:3]
     w = _rot_x90(xyz)
-    cent, curv = processed(w)
+    cent, curv, lin = processed(w)
     gt_w = [(_rot_x90(c), _rot_x90(a), e) for c, a, e in gt]
-    return detect(cent, curv, w, BoltsConfig(method="dgcnn")), gt_w
+    return detect(cent, curv, w, BoltsConfig(method="dgcnn"), linearity=lin), gt_w
 
 
 def _match(det, collar, axis):
@@ -329,8 +385,8 @@ def test_network_no_bolt_roof_gives_zero_bolts():
 
     rng = np.random.default_rng(11)
     xyz = make_roof(rng)
-    cent, curv = processed(xyz)
-    assert detect(cent, curv, xyz, BoltsConfig(method="dgcnn")).bolts == []
+    cent, curv, lin = processed(xyz)
+    assert detect(cent, curv, xyz, BoltsConfig(method="dgcnn"), linearity=lin).bolts == []
 
 
 @pytest.mark.xfail(strict=True, reason="weights v1 (5 epochs) still label plate/nut fragments as extra bolts")

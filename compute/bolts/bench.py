@@ -14,9 +14,11 @@ import time
 from pathlib import Path
 
 
-def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg=None, repeat: int = 1) -> dict:
+def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg=None, repeat: int = 1,
+                   linearity=None) -> dict:
     """Bolt-stage seconds per method on prepared local-frame arrays:
-    xyz (N, 3) processed cloud, curvature (N,), full_xyz (M, 3) cleaned full resolution.
+    xyz (N, 3) processed cloud, curvature (N,), full_xyz (M, 3) cleaned full resolution,
+    linearity (N,) (the default prefilter needs it).
     -> {method: {"seconds", "timings", "rois", "bolts"}, "model_load_s": float}."""
     import numpy as np
 
@@ -36,12 +38,14 @@ def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg
         best = None
         for _ in range(max(1, repeat)):
             t0 = time.perf_counter()
-            det = detect(xyz, np.asarray(curvature), full_xyz, c)
+            t1 = time.process_time()
+            det = detect(xyz, np.asarray(curvature), full_xyz, c, linearity=linearity)
+            cpu = time.process_time() - t1
             dt = time.perf_counter() - t0
             if best is None or dt < best[0]:
-                best = (dt, det)
-        dt, det = best
-        out[m] = {"seconds": round(dt, 3), "timings": {k: round(v, 3) for k, v in det.timings.items()},
+                best = (dt, det, cpu)
+        dt, det, cpu = best
+        out[m] = {"seconds": round(dt, 3), "cpu_seconds": round(cpu, 3), "timings": {k: round(v, 3) for k, v in det.timings.items()},
                   "rois": len(det.rois), "candidate_points": int(len(det.candidate_idx)),
                   "bolts": len(det.bolts)}
     return out
@@ -50,12 +54,14 @@ def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg
 def bench_bolts(scan: str | Path, methods=("dgcnn", "geometric"), config=None, repeat: int = 1) -> dict:
     """Run the pipeline on ``scan`` up to features, then time the bolt stage per method
     (see ``bench_prepared``); adds the raw/processed/full-resolution point counts."""
+    import numpy as np
     import torch
 
     torch.set_num_threads(2)
     ctx, points = prepare(scan, config)
     res = bench_prepared(ctx.xyz, ctx.curvature, ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz,
-                         methods, cfg=getattr(config, "bolts", None), repeat=repeat)
+                         methods, cfg=getattr(config, "bolts", None), repeat=repeat,
+                         linearity=None if ctx.linearity is None else np.asarray(ctx.linearity))
     res["points"] = points
     return res
 

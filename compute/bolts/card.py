@@ -42,10 +42,20 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     rows = "\n".join(
         f"| {h['stage']} | {h['epoch']} | {h['loss']:.4f} | {h['val_loss']:.4f} | {h.get('val_iou', 0):.3f} | "
         f"{h.get('val_precision', 0):.3f} | {h.get('val_recall', 0):.3f} | {h['seconds']:.0f} |" for h in hist)
+    if meta.get("prefilter"):
+        cand = ("the bar-piece prefilter, `compute/bolts/prefilter.py`: one ROI per short, straight, "
+                "free-standing piece of linear points")
+    else:
+        cand = "the paper's curvature components, every one covered by ROIs"
+    if meta.get("val_all_rois"):
+        val_desc = "every ROI of the validation seeds"
+    else:
+        val_desc = ("every bolt ROI of the validation seeds plus a fixed draw of 3 bolt-free ROIs per bolt ROI "
+                    "(so validation precision here is optimistic; the held-out scan scores below count every ROI)")
     text = f"""# Bolt segmenter: a small DGCNN
 
 Per-point bolt-bar / other segmentation of the regions of interest (ROIs) that the
-candidate filter cuts from the full-resolution cleaned cloud (`compute/bolts/`).
+candidate filter ({cand}) cuts from the full-resolution cleaned cloud (`compute/bolts/`).
 Weights: `compute/bolts/weights/bolt_dgcnn.pt` ({n_par:,} parameters), trained on
 this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing from the previous one's weights:
 
@@ -72,9 +82,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
   (>= 5 bar points) and {meta['train_free_rois']:,} none; each epoch uses every bolt ROI and a fresh
-  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs: every bolt ROI of the
-  validation seeds plus a fixed draw of 3 bolt-free ROIs per bolt ROI (so validation
-  precision here is optimistic; the held-out scan scores below count every ROI).
+  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs: {val_desc}.
 - Augmentation: a random 3-D rotation per sample (bolts stand in roofs and walls at any
   angle), 4 mm jitter.
 - Candidate recall on these scans (bolts with >= 20 raw bar points whose bar lies >= 90 %
@@ -82,7 +90,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
 
 ## Training
 {len(hist)} epochs in all ({' + '.join(str(st['epochs']) for st in stages)}), batch {meta['batch']}, Adam with a one-cycle schedule per run (max lr {', '.join(str(st['lr']) for st in stages)}),
-torch {meta['torch']} on 2 threads: data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
+torch {meta['torch']} on {meta.get('threads', 2)} thread(s): data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
 cached per seed), training {sum(h['seconds'] for h in hist) / 60:.1f} min (sum of epoch times).
 
 ![loss curve]({png_link})

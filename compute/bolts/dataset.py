@@ -24,6 +24,7 @@ class ScanRois:
     n_raw: int
     xyz: np.ndarray  # processed cloud (local)
     curvature: np.ndarray
+    linearity: np.ndarray
     clean_xyz: np.ndarray  # full resolution (local)
     clean_class: np.ndarray
     clean_bolt: np.ndarray
@@ -70,25 +71,56 @@ def prepare_scan(xyz_input: np.ndarray, labels: dict, gt, pipeline_cfg=None):
     return ctx, cls, bid
 
 
-def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None) -> ScanRois:
-    """Simulate seed (or use ``sim``), preprocess, cut and label the ROIs."""
-    from compute.bolts.stage import candidates_and_rois
+def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
+    """Simulate seed (or use ``sim``) and preprocess it: the bolt stage's inputs plus the
+    labels -> dict of arrays (local frame) and ``gt_bolts`` (GTBolt list, local frame).
+    With ``cache`` (a folder) the arrays are kept in CACHE/{kind}_{seed}_prepared.npz, so
+    that ROIs can be cut again (another candidate filter) without simulating again."""
+    import dataclasses
+    import json
+    from pathlib import Path
 
+    from compute.model import GTBolt
+
+    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v1.npz"
+    if f is not None and f.is_file() and sim is None:
+        z = np.load(f, allow_pickle=False)
+        d = {k: z[k] for k in z.files if k != "gt_json"}
+        d["gt_bolts"] = [GTBolt(**g) for g in json.loads(str(z["gt_json"]))]
+        return d
     if sim is None:
         from compute.synthetic import simulate
 
         sim = simulate(training_sim_config(seed, kind))
     ctx, cls, bid = prepare_scan(sim.xyz, sim.labels, sim.gt)
-    _, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, bolts_cfg)
     off = ctx.offset
-    gts = []
-    for g in sim.gt.bolts:
-        import dataclasses
+    gts = [dataclasses.replace(g, head=list(np.asarray(g.head) - off), collar=list(np.asarray(g.collar) - off),
+                               tip=list(np.asarray(g.tip) - off)) for g in sim.gt.bolts]
+    d = {"xyz": ctx.xyz, "curvature": np.asarray(ctx.curvature), "linearity": np.asarray(ctx.linearity),
+         "clean_xyz": ctx.clean_xyz, "clean_class": cls, "clean_bolt": bid, "n_raw": np.array([len(sim.xyz)])}
+    if f is not None:
+        from compute.atomic import atomic_path
 
-        gts.append(dataclasses.replace(g, head=list(np.asarray(g.head) - off), collar=list(np.asarray(g.collar) - off),
-                                       tip=list(np.asarray(g.tip) - off)))
-    return ScanRois(seed, rois, cls[rois.pool_idx], bid[rois.pool_idx], gts, len(sim.xyz), ctx.xyz,
-                    np.asarray(ctx.curvature), ctx.clean_xyz, cls, bid)
+        f.parent.mkdir(parents=True, exist_ok=True)
+        gj = json.dumps([{k: (np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else v)
+                          for k, v in dataclasses.asdict(g).items()} for g in gts])
+        with atomic_path(f) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, gt_json=np.array(gj), **d)
+    d["gt_bolts"] = gts
+    return d
+
+
+def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None, cache=None) -> ScanRois:
+    """Simulate seed (or use ``sim``), preprocess (cached in ``cache``, see
+    ``prepared_scan``), cut and label the ROIs with the candidate filter of ``bolts_cfg``."""
+    from compute.bolts.stage import candidates_and_rois
+
+    d = prepared_scan(seed, kind, cache, sim)
+    cls, bid = d["clean_class"], d["clean_bolt"]
+    _, rois = candidates_and_rois(d["xyz"], d["curvature"], d["clean_xyz"], bolts_cfg, d["linearity"])
+    return ScanRois(seed, rois, cls[rois.pool_idx], bid[rois.pool_idx], d["gt_bolts"], int(d["n_raw"][0]),
+                    d["xyz"], d["curvature"], d["linearity"], d["clean_xyz"], cls, bid)
 
 
 def candidate_recall(s: ScanRois, min_raw_points: int = 20, min_cover: float = 0.9) -> dict:

@@ -72,7 +72,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     gt, raw_xyz, raw_cls = load_ground_truth(gt_dir)
     labels = read_ply(gt_dir / "labels.ply")
     raw_bolt = np.asarray(labels["bolt_id"]).astype(np.int64)
-    cidx, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, cfg.bolts)
+    cidx, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, cfg.bolts,
+                                     np.asarray(ctx.linearity))
     out["candidates"] = {"points": int(len(cidx)), "rois": len(rois), "pool_points": int(len(rois.pool_idx)),
                          **roi_recall(gt.bolts, raw_xyz - ctx.offset, raw_cls, raw_bolt, rois.centres,
                                       cfg.bolts.roi_radius_m)}

@@ -31,18 +31,29 @@ class RoiSet:
         return np.concatenate([xyz, self.pool_feat[sel]], axis=1).T.astype(np.float32)
 
 
-def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
-    """Mask (M,) of points whose grid cell (size ``reach``) touches a centre's 3x3x3 block."""
-    lo = xyz.min(0) if len(xyz) else np.zeros(3)
-    dims = np.floor((xyz.max(0) - lo) / reach).astype(np.int64) + 3
+def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None = None) -> np.ndarray:
+    """Mask (M,) of points of xyz (M, 3) in grid cells (size ``cell``, default the largest
+    reach) that may hold a point within ``reach`` (scalar or (C,) per centre) of a centre:
+    each centre's block of ceil(reach / cell) cells either side. A superset, never a miss."""
+    reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(centres),))
+    if len(centres) == 0 or len(xyz) == 0:
+        return np.zeros(len(xyz), bool)
+    cell = float(cell or reach.max())
+    blk = np.maximum(np.ceil(reach / cell - 1e-9), 1).astype(np.int64)
+    pad = int(blk.max())
+    lo = xyz.min(0)
+    dims = np.floor((xyz.max(0) - lo) / cell).astype(np.int64) + 2 * pad + 1
 
     def key(c):
         return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
 
-    cc = np.floor((centres - lo) / reach).astype(np.int64) + 1
-    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    need = np.unique(key((cc[:, None, :] + off[None]).reshape(-1, 3)))
-    pk = key(np.floor((xyz - lo) / reach).astype(np.int64) + 1)
+    cc = np.floor((centres - lo) / cell).astype(np.int64) + pad
+    keys = []
+    for b in np.unique(blk):
+        off = np.stack(np.meshgrid(*[np.arange(-b, b + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        keys.append(key((cc[blk == b][:, None, :] + off[None]).reshape(-1, 3)))
+    need = np.unique(np.concatenate(keys))
+    pk = key(np.floor((xyz - lo) / cell).astype(np.int64) + pad)
     pos = np.clip(np.searchsorted(need, pk), 0, len(need) - 1)
     return need[pos] == pk
 

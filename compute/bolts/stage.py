@@ -1,4 +1,4 @@
-"""The bolts pipeline stage: candidates -> ROIs -> segmentation -> bolt geometry.
+"""The bolts pipeline stage: candidates (bar-piece prefilter) -> ROIs -> segmentation -> bolt geometry.
 
 ``detect(...)`` is the pure function (local frame arrays in, ``Detection`` out) shared by
 the stage, the training/validation code and the benchmark; ``bolts_stage(ctx, cfg)``
@@ -29,11 +29,26 @@ class Detection:
 
 
 def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
-    """Candidate points of the processed cloud and the ROIs cut around them from full_xyz."""
-    idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
-                                     cfg.candidate_link_m, cfg.min_component_points,
-                                     linearity, cfg.linearity_percentile)
-    centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
+    """Candidate points of the processed cloud and the ROIs cut around them from full_xyz.
+
+    With ``cfg.prefilter`` (default) one ROI per bar-like piece of linear points
+    (``compute.bolts.prefilter``; needs ``linearity``); otherwise the paper's path: ROIs
+    covering every high-curvature (and, with ``linearity_percentile``, high-linearity)
+    component."""
+    if cfg.prefilter:
+        from compute.bolts.prefilter import bar_pieces
+        from compute.errors import InputError
+
+        if linearity is None:
+            raise InputError("bolts.prefilter: needs the processed cloud's linearity (features stage)")
+        pc = bar_pieces(xyz, np.asarray(linearity), full_xyz, cfg)
+        idx = pc.idx[pc.keep[pc.comp]]
+        centres = pc.centre[pc.keep]
+    else:
+        idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
+                                         cfg.candidate_link_m, cfg.min_component_points,
+                                         linearity, cfg.linearity_percentile)
+        centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
     return idx, cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
 
 
@@ -58,9 +73,9 @@ def _valid(g: BoltGeom, cfg) -> bool:
 
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
            progress=None, linearity=None) -> Detection:
-    """Bolts in a processed cloud xyz (N, 3) with curvature (N,) [and linearity (N,), used
-    when ``cfg.linearity_percentile`` is set], ROIs cut from the full-resolution cloud
-    full_xyz (M, 3); all local frame, metres."""
+    """Bolts in a processed cloud xyz (N, 3) with curvature (N,) and linearity (N,) (needed
+    by the default prefilter, and by ``cfg.linearity_percentile``), ROIs cut from the
+    full-resolution cloud full_xyz (M, 3); all local frame, metres."""
     tm = {}
     t0 = time.perf_counter()
     cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity)

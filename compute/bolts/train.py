@@ -50,18 +50,29 @@ def load_model_meta(path) -> dict:
 
 
 # ---- data --------------------------------------------------------------------------------
+def candidate_key(bcfg) -> str:
+    """Short text naming every BoltsConfig field that shapes the ROIs (cache file names)."""
+    import hashlib
+
+    fields = ["prefilter", "curvature_percentile", "linearity_percentile", "roi_radius_m",
+              "roi_feature_radius_m", "min_component_points", "candidate_link_m", "roi_spacing_m"]
+    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_"))
+    text = ",".join(f"{k}={getattr(bcfg, k)!r}" for k in fields)
+    return hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
 def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
     """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
     import numpy as np
 
-    f = cache / f"{kind}_{seed}_r{bcfg.roi_radius_m}_f{bcfg.roi_feature_radius_m}_v3.npz"
+    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v4.npz"
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files}
     else:
         from compute.bolts.dataset import candidate_recall, scan_rois
 
-        s = scan_rois(seed, bcfg, kind)
+        s = scan_rois(seed, bcfg, kind, cache=cache)
         lens = np.array([len(m) for m in s.rois.members], dtype=np.int64)
         d = {
             "pool_xyz": s.rois.pool_xyz.astype(np.float32), "pool_feat": s.rois.pool_feat,
@@ -294,7 +305,8 @@ def main(args: argparse.Namespace) -> int:
     for s in seeds:
         tr.append(load_seed(s, cache, bcfg))
         print(f"seed {s}: {len(tr[-1]['lens'])} ROIs ({time.perf_counter() - t0:.0f} s)", flush=True)
-    va = [val_subset(load_seed(s, cache, bcfg)) for s in val_seeds]
+    # the prefilter leaves ~10 bolt-free ROIs per bolt ROI: validate on every ROI then
+    va = [load_seed(s, cache, bcfg) if bcfg.prefilter else val_subset(load_seed(s, cache, bcfg)) for s in val_seeds]
     t_data = time.perf_counter() - t0
     t1 = time.perf_counter()
     pos = sum(len(roi_split(d)[0]) for d in tr)
@@ -318,6 +330,8 @@ def main(args: argparse.Namespace) -> int:
             "pos_weight": pw, "history": list(hist), "data_seconds": t_data,
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
+            "threads": args.threads, "prefilter": bool(bcfg.prefilter), "val_all_rois": bool(bcfg.prefilter),
+            "candidate_key": candidate_key(bcfg),
         }
 
     def checkpoint(model, hist, pw):  # a usable weights file after every epoch
