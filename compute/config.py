@@ -121,7 +121,9 @@ class JointPlanesConfig:
     outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
     min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
     passes: int = 2  # plane extraction passes; later ones grow about the planes' set means
-    relabel_iterations: int = 3  # set means from their planes, planes to the nearest mean
+    relabel_iterations: int = 30  # EM iterations: set means from their planes (joints.mixture_planes)
+    set_max_kappa: float = 100.0  # ... a set's Fisher K there is capped (no tighter than ~6 deg)
+    background_share: float = 0.1  # ... initial share of planes belonging to no set
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...

@@ -520,6 +520,75 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     return labels, set_means(labels)
 
 
+def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
+                   iterations: int = 30, background: float = 0.1,
+                   kappa_range: tuple[float, float] = (5.0, 100.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
+    background, then planes to sets.
+
+    normals (P, 3), areas (P,) m2, labels (P,) initial set per plane (-1 none). Two sets
+    whose cones touch (e.g. 64/114 and 38/108, with different scatter) share their border
+    planes by likelihood, not by the bisector, so neither mean is dragged toward the
+    other; scattered planes of no set fall to the background. Planes are weighted by
+    area (a fabric's ground truth is area-weighted per face). Each set k has mean mu_k,
+    concentration kappa_k (from its weighted resultant, ~1/(1 - Rbar)) and share pi_k;
+    density ~ kappa/(2 pi) exp(kappa (|n.mu| - 1)) on the lower hemisphere, the background
+    1/(2 pi). ``kappa_range`` bounds kappa: with no upper bound one large, tight joint
+    gives its set a narrow cone and the set's other joints go to a neighbour (measured on
+    the paper-fabric drives 201-203: mean |ddip| 1.82/3.85/1.13 deg uncapped, 1.47/3.89/1.17
+    at 100). Returns (labels (P,): the most likely set, -1 for the background or beyond
+    ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight).
+    """
+    labels, means = relabel_planes(normals, areas, labels, max_angle_deg, iterations=1)
+    k = len(means)
+    live = np.isfinite(means[:, 0])
+    if not live.any() or len(normals) < 2:
+        return labels, means
+    n = ori.unit(np.asarray(normals, dtype=np.float64))
+    a = np.asarray(areas, dtype=np.float64)
+    a = a / max(a.sum(), 1e-12)
+    M = means[live].copy()
+    kap = np.full(len(M), 50.0)
+    share = np.full(len(M) + 1, (1.0 - background) / len(M))
+    share[-1] = background
+    for j, kk in enumerate(np.flatnonzero(live)):
+        m = labels == kk
+        if m.sum() >= 2:
+            kap[j] = np.clip(ori.fisher_stats(n[m], M[j])[0], *kappa_range)
+
+    def log_density():  # (P, K) log share x density of each set, (P,) of the background
+        c = np.abs(n @ M.T)
+        return (np.log(share[:-1]) + np.log(kap / (2 * np.pi)) + kap * (c - 1.0), c,
+                np.full(len(n), np.log(share[-1] / (2 * np.pi))))
+
+    for _ in range(iterations):
+        lp, _, lb = log_density()
+        logp = np.concatenate([lp, lb[:, None]], axis=1)
+        logp -= logp.max(axis=1, keepdims=True)
+        r = np.exp(logp)
+        r /= r.sum(axis=1, keepdims=True)
+        w = r * a[:, None]  # (P, K + 1)
+        share = np.clip(w.sum(axis=0), 1e-9, None)
+        share /= share.sum()
+        for j in range(len(M)):
+            if w[:, j].sum() <= 1e-9:
+                continue
+            M[j] = ori.orientation_tensor_mean(n, w[:, j])
+            rbar = float((w[:, j] * np.abs(n @ M[j])).sum() / w[:, j].sum())
+            kap[j] = np.clip(1.0 / max(1.0 - rbar, 1e-9), *kappa_range)
+    logp, c, lb = log_density()
+    best = np.argmax(logp, axis=1)
+    bg = lb > logp.max(axis=1)
+    far = c[np.arange(len(n)), best] < np.cos(np.radians(max_angle_deg))
+    ids = np.flatnonzero(live)
+    out = np.where(bg | far, -1, ids[best])
+    means = np.full((k, 3), np.nan)
+    for j, kk in enumerate(ids):
+        if (out == kk).any():
+            means[kk] = ori.upward(M[j])
+    return out, means
+
+
 def _set_planes_job(args) -> list[PlaneFit]:
     """``set_planes`` on one set's packed arguments, on one BLAS thread (pool workers)."""
     from threadpoolctl import threadpool_limits
@@ -533,8 +602,10 @@ class _SetPool:
     """Runs the sets' plane extraction side by side: in ``workers`` processes (0: one per
     usable core) when there are at least ``min_parallel`` plane-member points, else in this
     process. The sets are independent and the work is mostly small numpy calls under the
-    GIL, so threads do not help; forkserver processes are safe beside the service's threads
-    and numba's thread pool (a fork of them is not)."""
+    GIL, so threads do not help. Workers are forked: no re-import of the caller's main
+    module (spawn and forkserver would re-run an unguarded script) and the parent's arrays
+    are shared copy-on-write; a worker runs only serial numpy/scipy/numba code, none of
+    the thread pools (numba parallel, OpenMP) that are unsafe after a fork."""
 
     def __init__(self, workers: int, n_points: int, min_parallel: int = 300_000):
         import os
@@ -548,7 +619,7 @@ class _SetPool:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("forkserver"))
+            self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("fork"))
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -606,7 +677,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
             return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan)
         pn = np.array([f.normal for f in fits])
         pa = np.array([f.area for f in fits])
-        lab, pmeans = relabel_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations)
+        lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
+                                     cfg.background_share, (5.0, cfg.set_max_kappa))
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans

@@ -233,3 +233,27 @@ def test_set_pool_processes_give_the_serial_result():
         assert len(serial[k]) == len(parallel[k]) == 2
         for a, b in zip(serial[k], parallel[k]):
             assert (a.idx == b.idx).all() and np.allclose(a.normal, b.normal) and a.area == b.area
+
+
+def test_mixture_planes_shares_the_border_of_touching_sets_by_likelihood():
+    """A tight set and a loose one 26 deg apart: the bisector hands the loose set's steep
+    planes to the tight set and drags both means; the mixture keeps them apart."""
+    from compute.joints import mixture_planes, relabel_planes
+
+    rng = np.random.default_rng(4)
+    tight, loose = ori.dip_dd_to_normal(64, 114), ori.dip_dd_to_normal(38, 108)
+    na, nb = _fisher(tight, 300.0, 60, rng), _fisher(loose, 25.0, 90, rng)
+    n = np.concatenate([na, nb])
+    area = rng.uniform(0.2, 1.5, len(n))
+    truth = [ori.orientation_tensor_mean(na, area[:60]), ori.orientation_tensor_mean(nb, area[60:])]
+    init = _assign_nearest(n, [tight, loose])
+    _, hard = relabel_planes(n, area, init, 25.0, iterations=3)
+    lab, em = mixture_planes(n, area, init, 25.0, iterations=30, background=0.05, kappa_range=(5.0, 1000.0))
+    err_hard = [ori.axial_angle_deg(hard[k], truth[k]) for k in range(2)]
+    err_em = [ori.axial_angle_deg(em[k], truth[k]) for k in range(2)]
+    assert max(err_em) < 2.0 < max(err_hard)
+    assert (lab[:60] == 0).mean() > 0.95
+
+
+def _assign_nearest(n, means):
+    return np.argmax(np.abs(n @ np.array(means).T), axis=1)
