@@ -27,6 +27,7 @@ class ScoreConfig:
     set_max_angle_deg: float = 20.0  # set match: axial angle between set normals
     dd_min_dip_deg: float = 5.0  # below this GT dip the dip direction is not scored
     plane_min_area_m2: float = 0.5  # GT faces counted for plane recovery (area >)
+    plane_min_scan_points: int = 100  # ... and for recovery_scanned also scanned with >= this many raw points
     plane_max_centroid_m: float = 0.6  # plane match: centroid distance
     plane_max_angle_deg: float = 10.0  # plane match: axial angle between normals
     bolt_max_dist_m: float = 0.10  # bolt match: detection centroid to GT exposed bar segment
@@ -151,7 +152,8 @@ def score_sets(gt_sets, sets, cfg: ScoreConfig) -> dict:
 
 # ---- joint planes --------------------------------------------------------------------------
 def score_planes(gt_faces, planes, cfg: ScoreConfig) -> dict:
-    """Plane recovery (GT faces > min area matched by any predicted plane) and precision
+    """Plane recovery (GT faces > min area matched by any predicted plane; also over the
+    faces the scanner saw with >= plane_min_scan_points raw points) and precision
     (predicted planes matching any GT face of any size); one-to-one counts beside them."""
     from compute.orientation import axial_angle_deg
 
@@ -165,6 +167,7 @@ def score_planes(gt_faces, planes, cfg: ScoreConfig) -> dict:
         dist = ang = np.zeros((len(gc), len(pc)))
         ok = np.zeros((len(gc), len(pc)), dtype=bool)
     big = np.asarray([f.area_m2 > cfg.plane_min_area_m2 for f in gt_faces], dtype=bool)
+    seen = big & np.asarray([(f.point_count or 0) >= cfg.plane_min_scan_points for f in gt_faces], dtype=bool)
     recovered = ok.any(axis=1) & big
     precise = ok.any(axis=0)
     # one-to-one: a GT face counts once however many fragments match it
@@ -175,6 +178,9 @@ def score_planes(gt_faces, planes, cfg: ScoreConfig) -> dict:
         "gt_count": len(gt_faces), "gt_count_over_min_area": int(big.sum()), "count": len(planes),
         "recovered": int(recovered.sum()),
         "recovery": _ratio(int(recovered.sum()), int(big.sum())),
+        "gt_count_scanned": int(seen.sum()),
+        "recovered_scanned": int((recovered & seen).sum()),
+        "recovery_scanned": _ratio(int((recovered & seen).sum()), int(seen.sum())),
         "matching": int(precise.sum()),
         "precision": _ratio(int(precise.sum()), len(planes)),
         "one_to_one_matches": len(pairs),
@@ -360,6 +366,8 @@ def format_table(s: dict) -> str:
     else:
         row("recovery (GT faces > min area)", f"{_fmt(pl['recovery'], True)}  ({pl['recovered']}/"
             f"{pl['gt_count_over_min_area']})")
+        row("recovery (of those, scanned)", f"{_fmt(pl['recovery_scanned'], True)}  ({pl['recovered_scanned']}/"
+            f"{pl['gt_count_scanned']})")
         row("precision", f"{_fmt(pl['precision'], True)}  ({pl['matching']}/{pl['count']})")
         row("precision one-to-one", f"{_fmt(pl['precision_one_to_one'], True)}  ({pl['one_to_one_matches']})")
     bo = s["bolts"]

@@ -386,3 +386,16 @@ def test_cli_bad_inputs_give_clear_errors(case, tmp_path, capsys):
     (g / "labels.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 2\nproperty int class_id\nend_header\n0\n1\n")
     assert main(["score", str(g), str(out)]) == 2
     assert "labels.ply has 2 points" in capsys.readouterr().err
+
+
+def test_recovery_scanned_leaves_out_faces_the_scanner_did_not_see(case):
+    gt, xyz, cls, _, r = case
+    big = [f for f in gt.faces if f.area_m2 > 0.5]
+    hidden = big[0]
+    hidden.point_count = 99  # seen by fewer raw points than the paper's smallest plane
+    for f in big[1:]:
+        f.point_count = 100
+    r.planes = [p for p in r.planes if p.id != 100 + hidden.id]  # nobody finds it
+    s = score(gt, r, xyz, cls)["planes"]
+    assert s["recovery"] == pytest.approx((len(big) - 1) / len(big))
+    assert (s["gt_count_scanned"], s["recovered_scanned"], s["recovery_scanned"]) == (len(big) - 1, len(big) - 1, 1.0)
