@@ -436,11 +436,16 @@ def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: in
 
 
 def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_points: int,
-               spacing: float, pn: np.ndarray | None = None, sigma: float | None = None) -> list[PlaneFit]:
+               spacing: float, pn: np.ndarray | None = None, sigma: float | None = None,
+               outline: bool = True) -> list[PlaneFit]:
     """Planes of one set from its points (M, 3) and their normals pn (M, 3): components,
     split into planes (``split_component``), checks, merge, outlines. ``sigma``: the
     scan's surface noise (``noise_floor``); inlier distance and the largest accepted rms
-    scale with it (cfg.inlier_sigma, cfg.rms_sigma), bounded by cfg.max_rms_m."""
+    scale with it (cfg.inlier_sigma, cfg.rms_sigma), bounded by cfg.max_rms_m.
+
+    ``outline=False`` (an intermediate pass, which needs only normals and areas) skips
+    the outline polygon and takes the area from the occupied cells of a grid of
+    ``cfg.outline_edge_factor / 2`` spacings (no Delaunay)."""
     if pn is None:
         pn = np.tile(ori.unit(set_normal), (len(p), 1))
     s = sigma if sigma is not None and np.isfinite(sigma) else cfg.max_rms_m / cfg.rms_sigma
@@ -453,8 +458,9 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
     fits = []
     for c in np.flatnonzero(counts >= min_points):
         comp = order[starts[c]:starts[c + 1]]
-        for sub in split_component(p[comp], pn[comp], link_r, min_points, inlier, cfg.max_angle_deg,
-                                   max_rms, seed=int(c), min_purity=cfg.min_purity):
+        subs = split_component(p[comp], pn[comp], link_r, min_points, inlier, cfg.max_angle_deg,
+                               max_rms, seed=int(c), min_purity=cfg.min_purity)
+        for sub in subs:
             idx = comp[sub]
             cen, n, rms = fit_plane(p[idx])
             if ori.axial_angle_deg(n, set_normal) > cfg.max_angle_deg or rms > max_rms:
@@ -468,6 +474,11 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         uv = np.stack([d @ e1, d @ e2], axis=1)
         if bow(uv, d @ f.normal) > cfg.max_bow_m:
             continue
+        if not outline:
+            f.area = occupied_area(uv, 0.5 * cfg.outline_edge_factor * spacing)
+            if f.area >= cfg.min_area_m2:
+                out.append(f)
+            continue
         poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing, min_area=cfg.min_area_m2)
         if area < cfg.min_area_m2 or len(poly) < 3:
             continue
@@ -477,6 +488,14 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         f.extent = float(np.sqrt((dd ** 2).sum(-1)).max())
         out.append(f)
     return out
+
+
+def occupied_area(uv: np.ndarray, cell: float) -> float:
+    """Area (m2) of the grid cells (edge ``cell`` m) that hold points uv (M, 2)."""
+    if len(uv) == 0:
+        return 0.0
+    ij = np.floor((uv - uv.min(axis=0)) / cell).astype(np.int64)
+    return float(len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1])) * cell * cell)
 
 
 def set_spacing(normal: np.ndarray, centroids: np.ndarray, same_plane_m: float = 0.05) -> float | None:
@@ -593,9 +612,9 @@ def _set_planes_job(args) -> list[PlaneFit]:
     """``set_planes`` on one set's packed arguments, on one BLAS thread (pool workers)."""
     from threadpoolctl import threadpool_limits
 
-    p, mean, cfg, link_r, min_pts, ps, pn, sigma = args
+    p, mean, cfg, link_r, min_pts, ps, pn, sigma, outline = args
     with threadpool_limits(1):
-        return set_planes(p, mean, cfg, link_r, min_pts, ps, pn=pn, sigma=sigma)
+        return set_planes(p, mean, cfg, link_r, min_pts, ps, pn=pn, sigma=sigma, outline=outline)
 
 
 class _SetPool:
@@ -661,7 +680,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
         grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
         members = {int(k): np.flatnonzero(grown == k) for k in ok}
-        jobs = {k: (xyz[m], means[k], cfg, link_r, min_pts, ps, ctx.normals[m], sigma)
+        last = it == passes - 1  # only the final planes need outlines
+        jobs = {k: (xyz[m], means[k], cfg, link_r, min_pts, ps, ctx.normals[m], sigma, last)
                 for k, m in members.items()}
         found_by_set: dict[int, list[PlaneFit]] = {}
         for k, found in pool.map_sets(jobs, ctx.check_cancel):

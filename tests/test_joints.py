@@ -220,7 +220,8 @@ def test_set_pool_processes_give_the_serial_result():
     xyz = xyz - xyz.min(axis=0)
     cfg = JointPlanesConfig()
     jobs = {k: (xyz[sid == k], means[k], cfg, 0.06, 50, 0.02,
-                np.tile(means[k], ((sid == k).sum(), 1)), 0.002) for k in range(3)}
+                np.tile(means[k], ((sid == k).sum(), 1)), 0.002, True)
+            for k in range(3)}
 
     def run(workers):
         with _SetPool(workers, len(xyz), min_parallel=0) as pool:
@@ -257,3 +258,19 @@ def test_mixture_planes_shares_the_border_of_touching_sets_by_likelihood():
 
 def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
+
+
+def test_intermediate_pass_area_from_occupied_cells_is_close_to_the_outline_area():
+    from compute.joints import occupied_area, set_planes
+
+    xyz, _, _, means = facets(PAPER[:1], n_per_set=3, step=0.02)
+    p = xyz - xyz.min(axis=0)
+    cfg = JointPlanesConfig()
+    pn = np.tile(means[0], (len(p), 1))
+    full = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002)
+    quick = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002, outline=False)
+    assert len(full) == len(quick) == 3
+    for f, g in zip(full, quick):
+        assert f.outline is not None and g.outline is None
+        assert abs(g.area - f.area) / f.area < 0.1  # 1.4 m squares
+    assert occupied_area(np.zeros((0, 2)), 0.04) == 0.0
