@@ -9,19 +9,14 @@ bolt inside some ROI.
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 
 def radius_components(xyz: np.ndarray, link_m: float) -> np.ndarray:
-    """Connected components of points linked within ``link_m``. xyz (N, 3) -> labels (N,)."""
-    n = len(xyz)
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    pairs = cKDTree(xyz).query_pairs(link_m, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(g, directed=False)[1]
+    """Connected components of points linked within ``link_m``. xyz (N, 3) -> labels (N,)
+    (``compute.neighbours.radius_components``, shared with the joint planes)."""
+    from compute.neighbours import radius_components as fast
+
+    return fast(xyz, link_m)
 
 
 def candidate_components(xyz: np.ndarray, curvature: np.ndarray, percentile: float,
