@@ -743,6 +743,10 @@ def planes_stage(ctx, cfg) -> None:
         mine = [fits[i] for i in np.flatnonzero(lab == old)]
         in_planes = np.concatenate([f.idx for f in mine])
         js = make_set(k, ctx.normals[in_planes], pmeans[old])
+        if len(mine) >= 2:
+            pk, pa95 = ori.fisher_stats(np.array([f.normal for f in mine]), pmeans[old])
+            js.plane_fisher_k = round(pk, 3) if np.isfinite(pk) else None
+            js.plane_alpha95_deg = round(pa95, 4)
         new_set_id[in_planes] = k
         for f in mine:
             pid = len(planes)

@@ -82,6 +82,8 @@ class JointSet:
     plane_count: int = 0
     spacing_m: float | None = None  # normal spacing between its planes along the pole
     persistence_m: float | None = None  # typical plane extent
+    plane_fisher_k: float | None = None  # Fisher K of its planes' normals (one per plane)
+    plane_alpha95_deg: float | None = None  # alpha95 of the mean from its planes, deg
 
 
 @dataclass

@@ -114,7 +114,9 @@ def main(args) -> int:
     if result.sets is not None:
         print(f"joint sets: {len(result.sets)}")
         for s in result.sets:
-            print(f"  set {s.id}: {s.dip_deg:5.1f}/{s.dip_direction_deg:05.1f}  K={s.fisher_k:.0f}  "
+            k = "-" if s.plane_fisher_k is None else f"{s.plane_fisher_k:.0f}"
+            a95 = "-" if s.plane_alpha95_deg is None else f"{s.plane_alpha95_deg:.1f}"
+            print(f"  set {s.id}: {s.dip_deg:5.1f}/{s.dip_direction_deg:05.1f}  K={k} a95={a95} (from planes)  "
                   f"planes={s.plane_count}  points={s.point_count:,}")
     if result.planes is not None:
         print(f"joint planes: {len(result.planes)}")

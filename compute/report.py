@@ -240,12 +240,12 @@ def report_html(result, stereonet_png: bytes, histograms_png: bytes | None) -> s
             n_x = a.per_set_crossing_count.get(str(s.id), 0) if a else None
             badge = "<span class='badge'>unsupported</span>" if s.id in unsupported else ""
             rows.append(([f"<span class='sw' style='background:{set_colour(s.id)}'></span>Set {s.id}{badge}",
-                          f"{s.dip_deg:.1f}/{s.dip_direction_deg:05.1f}", _num(s.fisher_k, 1), _num(s.alpha95_deg, 2),
+                          f"{s.dip_deg:.1f}/{s.dip_direction_deg:05.1f}", _num(s.plane_fisher_k, 1), _num(s.plane_alpha95_deg, 2),
                           str(s.plane_count), f"{s.point_count:,}", _num(s.spacing_m, 2), _num(s.persistence_m, 2),
                           "–" if n_in is None else str(n_in), "–" if n_x is None else str(n_x)],
                          s.id in unsupported))
         parts.append("<h2>Joint sets</h2>" + _table(
-            ["set", "dip/dip dir (°)", "Fisher K", "α95 (°)", "planes", "points", "spacing (m)",
+            ["set", "dip/dip dir (°)", "Fisher K (planes)", "α95 (°, planes)", "planes", "points", "spacing (m)",
              "persistence (m)", "bolts in cone", "crossings"], rows, left=1))
 
     if histograms_png is not None:

@@ -139,6 +139,10 @@ def test_bedding_and_sub_vertical_facets(tmp_path):
         ang = [ori.axial_angle_deg(s.normal, m) for s in r.sets]
         assert min(ang) < 2.0
     assert sorted(s.plane_count for s in r.sets) == [3, 3, 3]
+    for s in r.sets:  # dispersion from the 3 plane normals (K ~ 400 drawn), not ~50 000 points
+        mine = np.array([pl.normal for pl in r.planes if pl.set_id == s.id])
+        assert s.plane_fisher_k == pytest.approx(ori.fisher_stats(mine, np.array(s.normal))[0], rel=1e-3)
+        assert s.plane_alpha95_deg > 5 * s.alpha95_deg
     for pl in r.planes:
         assert 1.0 < pl.area_m2 < 1.4 ** 2 * 1.05
         assert len(pl.outline) >= 4

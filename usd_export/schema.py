@@ -104,6 +104,9 @@ SET_FIELDS = [
     Field("plane_count", "planeCount", "int", "joint planes of the set (count)"),
     Field("spacing_m", "spacingM", "double", "normal spacing between the set's planes (m)", True),
     Field("persistence_m", "persistenceM", "double", "typical plane extent (m)", True),
+    Field("plane_fisher_k", "planeFisherK", "double", "Fisher K of the set's plane normals (dimensionless)", True),
+    Field("plane_alpha95_deg", "planeAlpha95Deg", "double",
+          "alpha95 cone of the mean from the set's planes (degrees)", True),
 ]
 
 PLANE_FIELDS = [

@@ -37,7 +37,8 @@ def sets_html(model: DesignModel) -> str:
     for s in model.sets:
         swatch = f"<span style='color:{colors.hex_colour(colors.set_colour(s.id))}'>&#9632;</span>"
         rows.append(_row([f"{swatch} {s.id}" + (" <b>unsupported</b>" if s.id in unsup else ""),
-                          f"{s.dip_deg:.0f}/{s.dip_direction_deg:03.0f}", f"{s.fisher_k:.0f}", s.plane_count,
+                          f"{s.dip_deg:.0f}/{s.dip_direction_deg:03.0f}",
+                          "-" if s.plane_fisher_k is None else f"{s.plane_fisher_k:.0f}", s.plane_count,
                           a.per_set_bolt_count.get(str(s.id), 0), a.per_set_crossing_count.get(str(s.id), 0)],
                          _BAD if s.id in unsup else ""))
     return _TABLE + "".join(rows) + "</table>"

@@ -35,7 +35,7 @@ class InputInfo(_message.Message):
     def __init__(self, path: _Optional[str] = ..., points_raw: _Optional[int] = ..., points_processed: _Optional[int] = ..., frame_offset: _Optional[_Union[Vec3, _Mapping]] = ..., format: _Optional[str] = ..., point_spacing_m: _Optional[float] = ..., support_radius_m: _Optional[float] = ...) -> None: ...
 
 class JointSet(_message.Message):
-    __slots__ = ("id", "dip_deg", "dip_direction_deg", "normal", "fisher_k", "alpha95_deg", "point_count", "plane_count", "spacing_m", "persistence_m")
+    __slots__ = ("id", "dip_deg", "dip_direction_deg", "normal", "fisher_k", "alpha95_deg", "point_count", "plane_count", "spacing_m", "persistence_m", "plane_fisher_k", "plane_alpha95_deg")
     ID_FIELD_NUMBER: _ClassVar[int]
     DIP_DEG_FIELD_NUMBER: _ClassVar[int]
     DIP_DIRECTION_DEG_FIELD_NUMBER: _ClassVar[int]
@@ -46,6 +46,8 @@ class JointSet(_message.Message):
     PLANE_COUNT_FIELD_NUMBER: _ClassVar[int]
     SPACING_M_FIELD_NUMBER: _ClassVar[int]
     PERSISTENCE_M_FIELD_NUMBER: _ClassVar[int]
+    PLANE_FISHER_K_FIELD_NUMBER: _ClassVar[int]
+    PLANE_ALPHA95_DEG_FIELD_NUMBER: _ClassVar[int]
     id: int
     dip_deg: float
     dip_direction_deg: float
@@ -56,7 +58,9 @@ class JointSet(_message.Message):
     plane_count: int
     spacing_m: float
     persistence_m: float
-    def __init__(self, id: _Optional[int] = ..., dip_deg: _Optional[float] = ..., dip_direction_deg: _Optional[float] = ..., normal: _Optional[_Union[Vec3, _Mapping]] = ..., fisher_k: _Optional[float] = ..., alpha95_deg: _Optional[float] = ..., point_count: _Optional[int] = ..., plane_count: _Optional[int] = ..., spacing_m: _Optional[float] = ..., persistence_m: _Optional[float] = ...) -> None: ...
+    plane_fisher_k: float
+    plane_alpha95_deg: float
+    def __init__(self, id: _Optional[int] = ..., dip_deg: _Optional[float] = ..., dip_direction_deg: _Optional[float] = ..., normal: _Optional[_Union[Vec3, _Mapping]] = ..., fisher_k: _Optional[float] = ..., alpha95_deg: _Optional[float] = ..., point_count: _Optional[int] = ..., plane_count: _Optional[int] = ..., spacing_m: _Optional[float] = ..., persistence_m: _Optional[float] = ..., plane_fisher_k: _Optional[float] = ..., plane_alpha95_deg: _Optional[float] = ...) -> None: ...
 
 class Plane(_message.Message):
     __slots__ = ("id", "set_id", "centroid", "normal", "dip_deg", "dip_direction_deg", "point_count", "area_m2", "outline")
