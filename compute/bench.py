@@ -13,8 +13,9 @@ simulated drive ``data/sim_paper_s201/scan.ply``) it runs
    prepared cloud (``compute.bolts.bench.bench_prepared``), when the module is there.
 3. **assessment** and **usd** rows from their own bench modules, when present.
 
-The machine may be shared: CPU seconds are printed beside wall seconds; run it under
-``nice`` and read both.
+The machine may be shared: CPU seconds (this process plus its finished children, i.e.
+the joint-plane worker processes) are printed beside wall seconds; run it under ``nice``
+and read both.
 """
 from __future__ import annotations
 
@@ -39,8 +40,15 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", help="also write the figures to this JSON file")
 
 
-def _peak_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def _peak_mib(who=resource.RUSAGE_SELF) -> float:
+    """Peak resident memory (MiB) of this process, or of its largest finished child."""
+    return resource.getrusage(who).ru_maxrss / 1024.0
+
+
+def _cpu() -> float:
+    """CPU seconds of this process plus its finished children (the joint-plane workers)."""
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + c.ru_utime + c.ru_stime
 
 
 class _Clock:
@@ -51,17 +59,17 @@ class _Clock:
 
     def __call__(self, stage: str, fraction: float, msg: str) -> None:
         if msg == "start":
-            self.t0[stage] = (time.perf_counter(), time.process_time())
+            self.t0[stage] = (time.perf_counter(), _cpu())
         elif msg == "done" and stage in self.t0:
             w, c = self.t0.pop(stage)
             self.wall[stage] = time.perf_counter() - w
-            self.cpu[stage] = time.process_time() - c
+            self.cpu[stage] = _cpu() - c
 
 
 def _timed(fn):
-    w, c = time.perf_counter(), time.process_time()
+    w, c = time.perf_counter(), _cpu()
     out = fn()
-    return out, time.perf_counter() - w, time.process_time() - c
+    return out, time.perf_counter() - w, _cpu() - c
 
 
 def bench_structure(scan: str | Path):
@@ -81,7 +89,8 @@ def bench_structure(scan: str | Path):
             "point_spacing_m": result.input.point_spacing_m, "support_radius_m": result.input.support_radius_m,
             "sets": len(result.sets or []), "planes": len(result.planes or []),
             "stages": stages, "total_wall_s": round(wall, 3), "total_cpu_s": round(cpu, 3),
-            "peak_rss_mib": round(_peak_mib(), 1), "messages": list(result.messages)}, ctx
+            "peak_rss_mib": round(_peak_mib(), 1),
+            "peak_child_rss_mib": round(_peak_mib(resource.RUSAGE_CHILDREN), 1), "messages": list(result.messages)}, ctx
 
 
 def bench_plain(scan: str | Path, ctx, cfg=None, slab_m: float = 4.0) -> list[dict]:
@@ -232,7 +241,8 @@ def format_structure(s: dict, plain: list[dict]) -> str:
             if p.get("note"):
                 lines.append(" " * 34 + p["note"])
     lines.append(f"{'total':<13}{s['total_wall_s']:>9.2f}{s['total_cpu_s']:>9.2f}   "
-                 f"(target <= 30 s on 2 cores); peak RSS {s['peak_rss_mib'] / 1024:.2f} GiB (target <= 4 GiB)")
+                 f"(target <= 30 s on 2 cores); peak RSS {s['peak_rss_mib'] / 1024:.2f} GiB (target <= 4 GiB), "
+                 f"largest plane worker {s['peak_child_rss_mib'] / 1024:.2f} GiB (forked: shares the parent's pages)")
     lines.append("ratio = plain CPU s / ours CPU s (> 1: ours does it with less work; '-': ours reuses an "
                  "earlier result, e.g. the voxel grid of the outlier stage)")
     return "\n".join(lines)
