@@ -130,11 +130,13 @@ class JointPlanesConfig:
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
     workers: int = 0  # processes extracting the sets' planes side by side (0: all cores, 1: none)
+    parallel_min_points: int = 300_000  # ... used from this many plane-member points on
 
     def validate(self):
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
         _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
         _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
+        _check(self.parallel_min_points >= 0, "joint_planes.parallel_min_points", self.parallel_min_points, ">= 0")
 
 
 @dataclass

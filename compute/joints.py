@@ -617,6 +617,21 @@ def _set_planes_job(args) -> list[PlaneFit]:
         return set_planes(p, mean, cfg, link_r, min_pts, ps, pn=pn, sigma=sigma, outline=outline)
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """Pool worker initializer: SIGKILL this process when its parent dies (Linux
+    PR_SET_PDEATHSIG), e.g. a service worker killed for ignoring a cancel."""
+    import ctypes
+    import os
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the worker ends when its task pipe closes
+        pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 class _SetPool:
     """Runs the sets' plane extraction side by side: in ``workers`` processes (0: one per
     usable core) when there are at least ``min_parallel`` plane-member points, else in this
@@ -632,18 +647,33 @@ class _SetPool:
         n = workers if workers and workers > 0 else len(os.sched_getaffinity(0))
         self.n = n if n_points >= min_parallel else 1
         self._ex = None
+        self._daemon = None
 
     def __enter__(self) -> "_SetPool":
         if self.n > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("fork"))
+            import os
+
+            # the service runs pipelines in daemonic worker processes, which multiprocessing
+            # forbids to start children; ours are killed when this process dies
+            # (``_die_with_parent``), so they cannot outlive it
+            me = mp.current_process()
+            self._daemon = me.daemon
+            if self._daemon:
+                me.daemon = False
+            self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("fork"),
+                                           initializer=_die_with_parent, initargs=(os.getpid(),))
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if self._ex is not None:
             self._ex.shutdown(wait=exc_type is None, cancel_futures=True)
+        if self._daemon:
+            import multiprocessing as mp
+
+            mp.current_process().daemon = True
 
     def map_sets(self, jobs: dict, check_cancel):
         """Yield (set, fits) for packed ``set_planes`` arguments per set, largest set first
@@ -728,7 +758,7 @@ def planes_stage(ctx, cfg) -> None:
     ctx.extra["noise_sigma_m"] = sigma
     flat = (ctx.curvature < cfg.grow_curvature) | (ctx.set_id >= 0)
     means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
-    with _SetPool(cfg.workers, int(flat.sum())) as pool:
+    with _SetPool(cfg.workers, int(flat.sum()), cfg.parallel_min_points) as pool:
         fits, lab, pa, pmeans = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma)
     area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
     largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)

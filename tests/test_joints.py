@@ -278,3 +278,56 @@ def test_intermediate_pass_area_from_occupied_cells_is_close_to_the_outline_area
         assert f.outline is not None and g.outline is None
         assert abs(g.area - f.area) / f.area < 0.1  # 1.4 m squares
     assert occupied_area(np.zeros((0, 2)), 0.04) == 0.0
+
+
+def _busy(_args):
+    import time
+
+    t = time.time()
+    while time.time() - t < 20:
+        pass
+    return []
+
+
+def _daemonic_pool_parent():
+    import compute.joints as J
+
+    J._set_planes_job = _busy  # a long stand-in job
+    with J._SetPool(2, 1, min_parallel=0) as pool:  # inside a daemonic process, like a service worker
+        list(pool.map_sets({0: ([0],), 1: ([0],)}, lambda: None))
+
+
+def test_plane_workers_start_in_a_daemonic_process_and_die_with_it():
+    import multiprocessing as mp
+    import os
+    import signal
+    import time
+
+    parent = mp.get_context("fork").Process(target=_daemonic_pool_parent, daemon=True)
+    parent.start()
+    kids: list[str] = []
+    deadline = time.time() + 10
+    while len(kids) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+        kids = [k for k in os.listdir("/proc") if k.isdigit() and _ppid(k) == parent.pid]
+    assert len(kids) == 2 and parent.is_alive()  # the pool started (daemon flag lifted)
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.join()
+    deadline = time.time() + 5
+    while any(_alive(k) for k in kids) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(k) for k in kids)
+
+
+def _ppid(pid: str) -> int:
+    try:
+        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return -1
+
+
+def _alive(pid: str) -> bool:
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -22,7 +22,8 @@ from rocksupport.v1 import service_pb2 as spb
 
 # geometric bolts (no trained weights needed), no reports/USD: a job takes seconds here
 OPTS = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
-OPTS_B = {**OPTS, "joint_sets": {"planarity_min": 0.85}}
+# job b also extracts its planes in forked worker processes (inside the service's worker)
+OPTS_B = {**OPTS, "joint_sets": {"planarity_min": 0.85}, "joint_planes": {"workers": 2, "parallel_min_points": 0}}
 
 
 def state(x) -> str:
