@@ -2,6 +2,8 @@
 import numba as nb
 import numpy as np
 
+from compute.geom_kernel import neighbour_cells
+
 
 @nb.njit(cache=True, fastmath=False, inline="always")
 def eig3(a00, a01, a02, a11, a12, a22, out_ev, out_n):
@@ -52,29 +54,10 @@ def eig3(a00, a01, a02, a11, a12, a22, out_ev, out_n):
 def grid_features(data, dkeys, dstart, dend, query, qorder, qcell_start, qcell_key3, dims, r2, ev, nrm, cnt):
     ncell = len(qcell_start) - 1
     for c in nb.prange(ncell):
-        ci, cj, ck = qcell_key3[c, 0], qcell_key3[c, 1], qcell_key3[c, 2]
-        # the 27 neighbour cell ranges in the sorted data
-        lo = np.empty(27, np.int64)
-        hi = np.empty(27, np.int64)
-        m = 0
-        for di in range(-1, 2):
-            ii = ci + di
-            if ii < 0 or ii >= dims[0]:
-                continue
-            for dj in range(-1, 2):
-                jj = cj + dj
-                if jj < 0 or jj >= dims[1]:
-                    continue
-                for dk in range(-1, 2):
-                    kk = ck + dk
-                    if kk < 0 or kk >= dims[2]:
-                        continue
-                    key = (ii * dims[1] + jj) * dims[2] + kk
-                    pos = np.searchsorted(dkeys, key)
-                    if pos < len(dkeys) and dkeys[pos] == key:
-                        lo[m] = dstart[pos]
-                        hi[m] = dend[pos]
-                        m += 1
+        cells = np.empty(27, np.int64)
+        m = neighbour_cells(qcell_key3[c, 0], qcell_key3[c, 1], qcell_key3[c, 2], dims, dkeys, -1, cells)
+        lo = dstart[cells[:m]]
+        hi = dend[cells[:m]]
         evb = np.empty(3)
         nb3 = np.empty(3)
         for t in range(qcell_start[c], qcell_start[c + 1]):

@@ -12,6 +12,33 @@ def _root(parent, i):
     return i
 
 
+@nb.njit(cache=True, inline="always")
+def neighbour_cells(ci, cj, ck, dims, keys, min_key, out):
+    """Cells that exist among the 27 around cell (ci, cj, ck) of a grid of ``dims``, with a
+    linear key >= ``min_key``: their indices into the sorted ``keys`` go to out[:m]; -> m."""
+    m = 0
+    for di in range(-1, 2):
+        ii = ci + di
+        if ii < 0 or ii >= dims[0]:
+            continue
+        for dj in range(-1, 2):
+            jj = cj + dj
+            if jj < 0 or jj >= dims[1]:
+                continue
+            for dk in range(-1, 2):
+                kk = ck + dk
+                if kk < 0 or kk >= dims[2]:
+                    continue
+                key = (ii * dims[1] + jj) * dims[2] + kk
+                if key < min_key:
+                    continue
+                pos = np.searchsorted(keys, key)
+                if pos < len(keys) and keys[pos] == key:
+                    out[m] = pos
+                    m += 1
+    return m
+
+
 @nb.njit(cache=True)
 def grid_union(data, order, keys, start, end, key3, dims, r2):
     """Union-find over points closer than sqrt(r2): data (N, 3) sorted by cell, cells of
@@ -20,40 +47,25 @@ def grid_union(data, order, keys, start, end, key3, dims, r2):
     0.. by the lowest original index of each component."""
     n = len(data)
     parent = np.arange(n)
-    nc = len(keys)
-    for c in range(nc):
-        ci, cj, ck = key3[c, 0], key3[c, 1], key3[c, 2]
-        for di in range(-1, 2):
-            ii = ci + di
-            if ii < 0 or ii >= dims[0]:
-                continue
-            for dj in range(-1, 2):
-                jj = cj + dj
-                if jj < 0 or jj >= dims[1]:
-                    continue
-                for dk in range(-1, 2):
-                    kk = ck + dk
-                    if kk < 0 or kk >= dims[2]:
-                        continue
-                    key = (ii * dims[1] + jj) * dims[2] + kk
-                    if key < keys[c]:
-                        continue  # each pair of cells once (and a cell with itself)
-                    pos = np.searchsorted(keys, key)
-                    if pos >= nc or keys[pos] != key:
-                        continue
-                    same = pos == c
-                    for a in range(start[c], end[c]):
-                        ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
-                        b0 = a + 1 if same else start[pos]
-                        for b in range(b0, end[pos]):
-                            dx = data[b, 0] - ax
-                            dy = data[b, 1] - ay
-                            dz = data[b, 2] - az
-                            if dx * dx + dy * dy + dz * dz <= r2:
-                                ra = _root(parent, a)
-                                rb = _root(parent, b)
-                                if ra != rb:
-                                    parent[max(ra, rb)] = min(ra, rb)
+    cells = np.empty(27, np.int64)
+    for c in range(len(keys)):
+        # each pair of cells once (and a cell with itself): neighbours with key >= own
+        m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, keys[c], cells)
+        for t in range(m):
+            pos = cells[t]
+            same = pos == c
+            for a in range(start[c], end[c]):
+                ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
+                b0 = a + 1 if same else start[pos]
+                for b in range(b0, end[pos]):
+                    dx = data[b, 0] - ax
+                    dy = data[b, 1] - ay
+                    dz = data[b, 2] - az
+                    if dx * dx + dy * dy + dz * dz <= r2:
+                        ra = _root(parent, a)
+                        rb = _root(parent, b)
+                        if ra != rb:
+                            parent[max(ra, rb)] = min(ra, rb)
     # labels in original index order
     root_of = np.empty(n, np.int64)
     for s in range(n):
@@ -188,30 +200,11 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, out):
     (C,), integer coords key3 (C, 3). A point's 27 surrounding cells hold every point
     within h of it, so the answer is exact when its k-th distance is <= h; otherwise the
     point gets NaN (the caller asks a KD-tree)."""
-    nc = len(keys)
-    for c in nb.prange(nc):
-        ci, cj, ck = key3[c, 0], key3[c, 1], key3[c, 2]
-        lo = np.empty(27, np.int64)
-        hi = np.empty(27, np.int64)
-        m = 0
-        for di in range(-1, 2):
-            ii = ci + di
-            if ii < 0 or ii >= dims[0]:
-                continue
-            for dj in range(-1, 2):
-                jj = cj + dj
-                if jj < 0 or jj >= dims[1]:
-                    continue
-                for dk in range(-1, 2):
-                    kk = ck + dk
-                    if kk < 0 or kk >= dims[2]:
-                        continue
-                    key = (ii * dims[1] + jj) * dims[2] + kk
-                    pos = np.searchsorted(keys, key)
-                    if pos < nc and keys[pos] == key:
-                        lo[m] = start[pos]
-                        hi[m] = end[pos]
-                        m += 1
+    for c in nb.prange(len(keys)):
+        cells = np.empty(27, np.int64)
+        m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, -1, cells)
+        lo = start[cells[:m]]
+        hi = end[cells[:m]]
         best = np.empty(k + 1)
         for i in range(start[c], end[c]):
             px, py, pz = data[i, 0], data[i, 1], data[i, 2]
