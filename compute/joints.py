@@ -11,7 +11,9 @@ planar point joins the nearest mean within ``assign_angle_deg`` and means are re
 Planes: per set, connected components of its points (link radius ~ support radius); each
 large enough component is fitted by least squares, checked (normal near the set mean,
 small residual), coplanar fragments are merged, and the outline is the boundary of an
-alpha shape (or the convex hull) of its points on the plane.
+alpha shape (or the convex hull) of its points on the plane. Set means are then
+re-estimated from the planes by EM (``mixture_planes``) and the planes regrown about them;
+the sets run side by side in worker processes (``_SetPool``).
 
 All arrays are in the local frame (metres); results are converted with ctx.to_input_frame.
 """
@@ -737,8 +739,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
 
 def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
-    persistence_m. Sets are re-estimated from their planes (``relabel_planes``); sets
-    without planes, or whose planes cover less than cfg.min_set_area_share of all plane
+    persistence_m, plane_fisher_k, plane_alpha95_deg. Sets are re-estimated from their
+    planes (``mixture_planes``); sets without planes, or whose planes cover less than cfg.min_set_area_share of all plane
     area, are dropped (and the rest renumbered by plane area)."""
     from compute.errors import InputError
     from compute.model import Plane
