@@ -82,9 +82,10 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         bolts_stage(ctx, dataclasses.replace(cfg.bolts, method=m))
-        res = {"seconds": round(time.perf_counter() - t0, 2), "timings": ctx.extra.get("bolts_timings_s")}
+        res = {"seconds": round(time.perf_counter() - t0, 2), "cpu_seconds": round(time.process_time() - c0, 2),
+               "timings": ctx.extra.get("bolts_timings_s")}
         s = score_bolts(gt.bolts, ctx.result.bolts, scfg, raw, _drive_length(gt))
         s.pop("matches", None)
         res["bolts"] = s

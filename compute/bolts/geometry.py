@@ -118,11 +118,61 @@ def _surface_crossing(c: np.ndarray, d: np.ndarray, rock: np.ndarray, sc: np.nda
     return c + 0.5 * (lo + hi) * d
 
 
+def _collinear(pa: np.ndarray, pb: np.ndarray, la, lb, merge_angle_deg: float, merge_offset_m: float) -> bool:
+    """Two bar pieces (points pa, pb; lines la, lb = (centre, direction)) of one bar?"""
+    (ca, da), (cb, db) = la, lb
+    small = min(len(pa), len(pb)) < 4
+    return bool((axial_angle_deg(da, db) <= merge_angle_deg or small)
+                and _line_dist(cb[None], ca, da)[0] <= merge_offset_m
+                and _line_dist(ca[None], cb, db)[0] <= merge_offset_m * (3 if small else 1))
+
+
 def instances(pts: np.ndarray, link_m: float, merge_gap_m: float = 0.12,
               merge_angle_deg: float = 15.0, merge_offset_m: float = 0.025) -> np.ndarray:
     """Instance label (P,) per bar point: radius components, then components of one bar
     split by occlusion merged when collinear (axes within ``merge_angle_deg``, each
-    centroid within ``merge_offset_m`` of the other's line, ends within ``merge_gap_m``)."""
+    centroid within ``merge_offset_m`` of the other's line, ends within ``merge_gap_m``).
+
+    Same result as ``instances_reference``, which compares every pair of components
+    after each merge; here only pairs with points within ``merge_gap_m`` (one pair query)
+    are compared, in the same order, and lines are refitted only for merged components."""
+    lab = radius_components(pts, link_m)
+    if len(pts) == 0:
+        return lab
+    pp = cKDTree(pts).query_pairs(merge_gap_m, output_type="ndarray")
+    lines: dict[int, tuple] = {}
+
+    def line(i):
+        if i not in lines:
+            lines[i] = fit_line(pts[lab == i])
+        return lines[i]
+
+    checked: set[tuple[int, int]] = set()  # (a, b) pairs found not collinear, unchanged since
+    while True:
+        la, lb = lab[pp[:, 0]], lab[pp[:, 1]]
+        pairs = np.unique(np.stack([np.minimum(la, lb), np.maximum(la, lb)], 1)[la != lb], axis=0)
+        merged = False
+        for a, b in pairs:
+            a, b = int(a), int(b)
+            if (a, b) in checked:
+                continue
+            if _collinear(pts[lab == a], pts[lab == b], line(a), line(b), merge_angle_deg, merge_offset_m):
+                lab[lab == b] = a
+                lines.pop(a, None)
+                lines.pop(b, None)
+                checked = {(x, y) for x, y in checked if a not in (x, y) and b not in (x, y)}
+                merged = True
+                break
+            checked.add((a, b))
+        if not merged:
+            break
+    _, lab = np.unique(lab, return_inverse=True)
+    return lab
+
+
+def instances_reference(pts: np.ndarray, link_m: float, merge_gap_m: float = 0.12,
+              merge_angle_deg: float = 15.0, merge_offset_m: float = 0.025) -> np.ndarray:
+    """Plain reference of ``instances``: every pair of components compared after each merge."""
     lab = radius_components(pts, link_m)
     if len(pts) == 0:
         return lab
@@ -141,12 +191,7 @@ def instances(pts: np.ndarray, link_m: float, merge_gap_m: float = 0.12,
                 gap = trees[a].query(pts[lab == b], k=1)[0].min()
                 if gap > merge_gap_m:
                     continue
-                (ca, da), (cb, db) = lines[a], lines[b]
-                small = min((lab == a).sum(), (lab == b).sum()) < 4
-                coll = (axial_angle_deg(da, db) <= merge_angle_deg or small) and \
-                    _line_dist(cb[None], ca, da)[0] <= merge_offset_m and \
-                    _line_dist(ca[None], cb, db)[0] <= merge_offset_m * (3 if small else 1)
-                if coll:
+                if _collinear(pts[lab == a], pts[lab == b], lines[a], lines[b], merge_angle_deg, merge_offset_m):
                     lab[lab == b] = a
                     changed = True
                     break

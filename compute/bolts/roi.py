@@ -31,31 +31,51 @@ class RoiSet:
         return np.concatenate([xyz, self.pool_feat[sel]], axis=1).T.astype(np.float32)
 
 
-def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None = None) -> np.ndarray:
-    """Mask (M,) of points of xyz (M, 3) in grid cells (size ``cell``, default the largest
-    reach) that may hold a point within ``reach`` (scalar or (C,) per centre) of a centre:
-    each centre's block of ceil(reach / cell) cells either side. A superset, never a miss."""
+def _cell_grid(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None):
+    """(lo (3,), cell, pad, dims (3,), wanted cell keys (sorted)) for ``_near_cells_mask``."""
     reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(centres),))
-    if len(centres) == 0 or len(xyz) == 0:
-        return np.zeros(len(xyz), bool)
     cell = float(cell or reach.max())
     blk = np.maximum(np.ceil(reach / cell - 1e-9), 1).astype(np.int64)
     pad = int(blk.max())
-    lo = xyz.min(0)
-    dims = np.floor((xyz.max(0) - lo) / cell).astype(np.int64) + 2 * pad + 1
-
-    def key(c):
-        return (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    lo = np.minimum(xyz.min(0), centres.min(0))  # centres may lie outside the points' box
+    dims = np.floor((np.maximum(xyz.max(0), centres.max(0)) - lo) / cell).astype(np.int64) + 2 * pad + 1
 
     cc = np.floor((centres - lo) / cell).astype(np.int64) + pad
     keys = []
     for b in np.unique(blk):
         off = np.stack(np.meshgrid(*[np.arange(-b, b + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
-        keys.append(key((cc[blk == b][:, None, :] + off[None]).reshape(-1, 3)))
-    need = np.unique(np.concatenate(keys))
-    pk = key(np.floor((xyz - lo) / cell).astype(np.int64) + pad)
+        c = (cc[blk == b][:, None, :] + off[None]).reshape(-1, 3)
+        keys.append((c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2])
+    return lo, cell, pad, dims, np.unique(np.concatenate(keys))
+
+
+def near_cells_mask_reference(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None = None) -> np.ndarray:
+    """Plain numpy ``_near_cells_mask``: every point's cell key, then a sorted search."""
+    if len(centres) == 0 or len(xyz) == 0:
+        return np.zeros(len(xyz), bool)
+    lo, cell, pad, dims, need = _cell_grid(xyz, centres, reach, cell)
+    ijk = np.floor((xyz - lo) / cell).astype(np.int64) + pad
+    pk = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     pos = np.clip(np.searchsorted(need, pk), 0, len(need) - 1)
     return need[pos] == pk
+
+
+def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None = None) -> np.ndarray:
+    """Mask (M,) of points of xyz (M, 3) in grid cells (size ``cell``, default the largest
+    reach) that may hold a point within ``reach`` (scalar or (C,) per centre) of a centre:
+    each centre's block of ceil(reach / cell) cells either side. A superset, never a miss.
+    One numba pass over a dense cell table (``compute.bolts.kernel``) when the table fits
+    300 MB, else ``near_cells_mask_reference``."""
+    if len(centres) == 0 or len(xyz) == 0:
+        return np.zeros(len(xyz), bool)
+    lo, cell, pad, dims, need = _cell_grid(xyz, centres, reach, cell)
+    if int(np.prod(dims)) > 300_000_000:
+        return near_cells_mask_reference(xyz, centres, reach, cell)
+    from compute.bolts.kernel import cells_in_table
+
+    table = np.zeros(int(np.prod(dims)), bool)
+    table[need] = True
+    return cells_in_table(np.ascontiguousarray(xyz, dtype=np.float64), lo, cell, pad, dims, table)
 
 
 def normalised_eigenvalues(ref_xyz: np.ndarray, query_xyz: np.ndarray, radius: float) -> np.ndarray:
@@ -77,7 +97,7 @@ def cut_rois(full_xyz: np.ndarray, centres: np.ndarray, radius: float,
     if len(centres) == 0 or len(full_xyz) == 0:
         z = np.zeros((0, 3))
         return RoiSet(centres, radius, np.zeros(0, np.int64), z, z.astype(np.float32), [])
-    near = np.flatnonzero(_near_cells_mask(full_xyz, centres, radius + feature_radius))
+    near = np.flatnonzero(_near_cells_mask(full_xyz, centres, radius + feature_radius, cell=0.05))
     sub = full_xyz[near]
     tree = cKDTree(sub)
     lists = tree.query_ball_point(centres, radius)
