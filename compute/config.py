@@ -154,7 +154,7 @@ class BoltsConfig:
     roi_spacing_m: float = 0.1  # ROI centres cover each component at most this far apart
     roi_feature_radius_m: float = 0.025  # covariance radius for ROI points (full resolution)
     instance_link_m: float = 0.03  # bar points closer than this belong to one bolt
-    min_bolt_points: int = 5  # full-resolution bar points for a bolt
+    min_bolt_points: int = 20  # full-resolution bar points for a bolt (chosen on validation seeds)
     min_exposed_m: float = 0.02  # shorter protrusions are rejected
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis

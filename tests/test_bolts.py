@@ -176,6 +176,26 @@ def test_piece_lines_equal_a_plain_loop():
         assert np.isclose(length[k], np.ptp(t)) and np.isclose(rms[k], np.sqrt(np.mean(r ** 2)))
 
 
+def test_near_cells_mask_equals_the_reference_and_misses_nothing():
+    """The numba cell-table mask equals the numpy reference (per-centre reach, centres
+    outside the points' box too) and holds every point within reach of a centre."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.roi import _near_cells_mask, near_cells_mask_reference
+
+    rng = np.random.default_rng(9)
+    xyz = rng.uniform(0, 3, (20000, 3))
+    centres = np.vstack([xyz[:30], [[-0.4, 1, 1], [3.5, 3.2, 0]]])
+    reach = rng.uniform(0.05, 0.3, len(centres))
+    for cell in (None, 0.05):
+        m = _near_cells_mask(xyz, centres, reach, cell=cell)
+        assert np.array_equal(m, near_cells_mask_reference(xyz, centres, reach, cell=cell))
+        within = np.zeros(len(xyz), bool)
+        for c, r in zip(centres, reach):
+            within[cKDTree(xyz).query_ball_point(c, r)] = True
+        assert m[within].all() and m.sum() < len(xyz)
+
+
 def test_sample_roi_is_fixed_size_and_spread_evenly():
     """The network's per-ROI sample: exactly n indices; one per occupied voxel cell before any
     second point of a cell; every point once before any repeat."""
@@ -239,6 +259,26 @@ def test_instances_merge_a_split_bar_and_keep_neighbours_apart():
     assert lab[na + nb:].min() != lab[0] and len(np.unique(lab)) == 2
     lab2 = instances(np.concatenate([b, c]), 0.03)
     assert len(np.unique(lab2)) == 2
+
+
+def test_instances_equal_the_plain_reference():
+    """The pair-query instances give exactly the reference's labels on a cluttered set:
+    bars split by gaps, crossing bars, scattered fragments."""
+    from compute.bolts.geometry import instances, instances_reference
+
+    rng = np.random.default_rng(8)
+    parts = []
+    for k in range(12):
+        p0 = rng.uniform(0, 0.8, 3)
+        axis = unit(rng.normal(size=3))
+        bar = _cylinder(rng, p0, axis, rng.uniform(0.05, 0.25), 0.011, 0.006)
+        t = (bar - p0) @ axis
+        parts.append(bar[(t < 0.04) | (t > 0.04 + rng.uniform(0.0, 0.08))])  # occlusion gap
+    parts.append(rng.uniform(0, 0.8, (40, 3)))  # fragments
+    pts = np.concatenate(parts)
+    a, b = instances(pts, 0.03), instances_reference(pts, 0.03)
+    assert np.array_equal(a, b)
+    assert 5 < a.max() + 1 < len(pts) / 5
 
 
 # ---- the network ---------------------------------------------------------------------------
@@ -389,7 +429,6 @@ def test_network_no_bolt_roof_gives_zero_bolts():
     assert detect(cent, curv, xyz, BoltsConfig(method="dgcnn"), linearity=lin).bolts == []
 
 
-@pytest.mark.xfail(strict=True, reason="weights v1 (5 epochs) still label plate/nut fragments as extra bolts")
 def test_network_adds_no_false_bolts(net_roof):
     det, gt = net_roof
     assert len(det.bolts) <= len(gt)

@@ -18,16 +18,23 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     import os
 
     # a run continued with --init carries its earlier stages: render the whole chain
-    stages = list(meta.get("stages") or []) + [{"epochs": meta["epochs"], "lr": meta["lr"], "history": meta["history"]}]
+    from compute.bolts.train import stages_of
+
+    stages = stages_of(meta)
     hist, e0 = [], 0
     for k, st in enumerate(stages):
         for h in st["history"]:
             hist.append({**h, "epoch": e0 + h["epoch"], "stage": k + 1})
         e0 += len(st["history"])
-    cmd_base = (f"rocksupport train-bolts --seeds {meta['train_seeds'][0]}-{meta['train_seeds'][-1]} "
-                f"--val-seeds {','.join(map(str, meta['val_seeds']))}")
-    cmds = "\n".join(f"    {cmd_base} --epochs {st['epochs']} --lr {st['lr']}" + (" --init <previous weights>" if k else "")
-                     for k, st in enumerate(stages))
+    def cmd(k, st):
+        c = (f"    rocksupport train-bolts --seeds {st['train_seeds'][0]}-{st['train_seeds'][-1]} "
+             f"--val-seeds {','.join(map(str, st['val_seeds']))} --epochs {st['epochs']} --lr {st['lr']}")
+        if st.get("neg_ratio") is not None:
+            c += f" --neg-ratio {st['neg_ratio']}"
+        c += " --init <previous weights>" if k else ""
+        return c + ("" if st["prefilter"] else "   # curvature ROIs (before the prefilter)")
+
+    cmds = "\n".join(cmd(k, st) for k, st in enumerate(stages))
 
     png = path.resolve().parent.parent / "img" / "bolt-dgcnn-loss.png"  # docs/img/ beside docs/models/
     png.parent.mkdir(parents=True, exist_ok=True)
@@ -47,6 +54,10 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
                 "free-standing piece of linear points")
     else:
         cand = "the paper's curvature components, every one covered by ROIs"
+    mixed = ""
+    if meta.get("prefilter") and not all(st["prefilter"] for st in stages):
+        mixed = ("Validation columns of the runs before the prefilter were measured on their own (curvature) "
+                 "ROIs, so they do not compare with the later rows.\n\n")
     if meta.get("val_all_rois"):
         val_desc = "every ROI of the validation seeds"
     else:
@@ -77,7 +88,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
 ## Data
 - Simulator (`compute.synthetic`), short drives (`SimConfig.small`) scanned at the
   paper-sized preset's density (angular step drawn per seed in 0.10-0.16 deg), all
-  distractors on. Training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
+  distractors on. Last run: training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
   {', '.join(map(str, meta['val_seeds']))}; both disjoint from the evaluation seeds
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
@@ -90,12 +101,12 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
 
 ## Training
 {len(hist)} epochs in all ({' + '.join(str(st['epochs']) for st in stages)}), batch {meta['batch']}, Adam with a one-cycle schedule per run (max lr {', '.join(str(st['lr']) for st in stages)}),
-torch {meta['torch']} on {meta.get('threads', 2)} thread(s): data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing,
-cached per seed), training {sum(h['seconds'] for h in hist) / 60:.1f} min (sum of epoch times).
+torch {meta['torch']} (last run on {meta.get('threads', 2)} thread(s)): data {meta['data_seconds'] / 60:.1f} min (simulation + preprocessing + ROI
+cutting; scans are cached per seed, so a cached seed costs only the cut), training {sum(h['seconds'] for h in hist) / 60:.1f} min (sum of epoch times).
 
 ![loss curve]({png_link})
 
-| run | epoch | train loss | val loss | val IoU | val precision | val recall | s |
+{mixed}| run | epoch | train loss | val loss | val IoU | val precision | val recall | s |
 |---|---|---|---|---|---|---|---|
 {rows}
 

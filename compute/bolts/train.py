@@ -43,6 +43,23 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", default=None, help="start from these weights (continue a run) instead of at random")
 
 
+STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio")
+
+
+def stages_of(pm: dict) -> list[dict]:
+    """Every training run behind the weights whose metadata is ``pm``, oldest first: its
+    earlier stages, then its own run. Each stage carries its epochs, lr, history and
+    data (``STAGE_KEYS``); a stage recorded before those keys existed inherits them from
+    the weights file that carried it (``prefilter`` False: it predates the prefilter)."""
+    own = {k: pm.get(k) for k in STAGE_KEYS}
+    own["prefilter"] = bool(pm.get("prefilter", False))
+    out = []
+    for st in list(pm.get("stages") or []):
+        out.append({**own, **st})
+    out.append({"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", []), **own})
+    return out
+
+
 def load_model_meta(path) -> dict:
     from compute.bolts.dgcnn import load_model
 
@@ -316,8 +333,7 @@ def main(args: argparse.Namespace) -> int:
     earlier_stages = []
     if args.init:
         pm = load_model_meta(args.init)
-        earlier_stages = list(pm.get("stages") or []) + [
-            {"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", [])}]
+        earlier_stages = stages_of(pm)
 
     def meta_of(hist, pw):
         return {
@@ -331,6 +347,7 @@ def main(args: argparse.Namespace) -> int:
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
             "threads": args.threads, "prefilter": bool(bcfg.prefilter), "val_all_rois": bool(bcfg.prefilter),
+            "neg_ratio": args.neg_ratio,
             "candidate_key": candidate_key(bcfg),
         }
 
