@@ -372,6 +372,23 @@ def test_committed_weights_load_safely_and_are_small():
     assert all(s >= 1000 for s in meta["train_seeds"] + meta["val_seeds"])  # disjoint from evaluation
 
 
+def test_training_stages_carry_their_own_seeds():
+    """A run continued with --init lists every earlier run with the data it used; runs
+    recorded before the data keys existed inherit them from the file that carried them."""
+    from compute.bolts.train import stages_of
+
+    old = {"train_seeds": [1000, 1007], "val_seeds": [1090], "epochs": 10, "lr": 1e-3, "history": [{}],
+           "stages": [{"epochs": 5, "lr": 2e-3, "history": []}]}
+    st = stages_of(old)
+    assert [s["epochs"] for s in st] == [5, 10]
+    assert all(s["train_seeds"] == [1000, 1007] and s["prefilter"] is False for s in st)
+    new = {"train_seeds": [1000, 1019], "val_seeds": [1090], "epochs": 12, "lr": 1e-3, "history": [],
+           "prefilter": True, "neg_ratio": 3.0, "stages": st}
+    st2 = stages_of(new)
+    assert [s["train_seeds"][-1] for s in st2] == [1007, 1007, 1019]
+    assert [s["prefilter"] for s in st2] == [False, False, True]
+
+
 def _rot_x90(p):
     """Rotate points/vectors 90 deg about x: the roof (surface z = 3) becomes a wall (y = -3)."""
     p = np.asarray(p, float)
