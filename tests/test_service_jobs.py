@@ -17,7 +17,7 @@ import pytest
 
 from compute import model as m
 from compute.service.client import ServiceError
-from compute.service.testing import ServerProcess, comparable, serving, sim_scan
+from compute.service.testing import COMPUTE_STAGES, ServerProcess, comparable, serving, sim_scan
 from rocksupport.v1 import service_pb2 as spb
 
 # geometric bolts (no trained weights needed), no reports/USD: a job takes seconds here
@@ -155,9 +155,8 @@ def test_disconnect_mid_stream_and_reattach(env, two_jobs):
 def test_cancel_mid_stage_stops_quickly_and_leaves_nothing(env):
     c, data = env["c"], env["data"]
     job = c.submit(c.upload(env["scan"]).scan_id, {**OPTS, "reports": {"enabled": True}})
-    # cancel inside a compute stage, not at its edges (which stage depends on the machine's
-    # speed: progress events are throttled, so a quick stage may send none mid-way)
-    early = ("outliers", "voxel", "floor", "spacing", "features", "joint_sets", "joint_planes")
+    # cancel inside a compute stage, not at its edges
+    early = COMPUTE_STAGES
     for ev in c.watch(job.job_id):
         if ev.stage in early and 0 < ev.fraction < 1:
             break

@@ -14,7 +14,7 @@ import psutil
 import pytest
 
 from compute.service.client import ServiceError
-from compute.service.testing import ServerProcess, comparable, sim_scan
+from compute.service.testing import COMPUTE_STAGES, ServerProcess, comparable, sim_scan
 from rocksupport.v1 import service_pb2 as spb
 
 FAST = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
@@ -117,10 +117,20 @@ def test_sigterm_mid_job_stops_gracefully_and_queue_limit(tmp_path, scan):
         assert len(c.jobs()) == 2
         seen: list = []
         for ev in c.watch(running.job_id):
-            if ev.stage == "features" and 0 < ev.fraction < 1:
+            if ev.stage in COMPUTE_STAGES and 0 < ev.fraction < 1:
                 break
-        watcher = threading.Thread(target=lambda: seen.extend(c.watch(running.job_id, after_seq=ev.seq)))
+        streaming = threading.Event()
+
+        def watch():
+            for e2 in c.watch(running.job_id, after_seq=ev.seq):
+                seen.append(e2)
+                streaming.set()
+
+        watcher = threading.Thread(target=watch)
         watcher.start()
+        # SIGTERM only once the watcher's stream is open (its first event came), or the
+        # server may close its port before the watcher connects
+        assert streaming.wait(60) and state(seen[-1]) == "RUNNING"
         workers = [psutil.Process(p) for p in srv.children()]
         t0 = time.perf_counter()
         rc = srv.stop(timeout=30)  # SIGTERM

@@ -100,6 +100,12 @@ class ServerProcess:
             self.kill()
 
 
+# stages that compute (not read or write): a test that must act part-way through a job waits
+# for the first progress event inside one of these (which one depends on the machine's speed:
+# progress events are throttled, so a quick stage may send none mid-way)
+COMPUTE_STAGES = ("outliers", "voxel", "floor", "spacing", "features", "joint_sets", "joint_planes")
+
+
 @contextlib.contextmanager
 def serving(srv: ServerProcess):
     """Start ``srv``, yield ``(srv, client)`` once health says SERVING; close and stop after."""
