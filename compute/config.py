@@ -170,7 +170,7 @@ class BoltsConfig:
     bar_core_m: float = 0.02  # full-resolution core around the piece's segment ...
     bar_shell_inner_m: float = 0.03  # ... and the shell beside it
     bar_shell_outer_m: float = 0.06
-    bar_min_core_points: int = 15  # both halves; 15, not 8: a third fewer ROIs, same recall
+    bar_min_core_points: int = 15  # both halves; 15, not 8: a third fewer ROIs (model card)
     bar_max_shell_ratio: float = 0.1  # shell points / core points: a bar stands free
 
     def validate(self):
