@@ -228,3 +228,30 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, out):
             for q in range(1, k + 1):
                 s += np.sqrt(best[q])
             out[i] = s / k
+
+
+@nb.njit(parallel=True, cache=True)
+def keep_by_voxel(xyz, inv, keep_voxel, chunks):
+    """Rows of xyz (N, 3) whose voxel inv[i] is kept (keep_voxel (V,) bool), in order ->
+    (M, 3), the same as xyz[keep_voxel[inv]]; ``chunks`` parallel pieces."""
+    n = len(xyz)
+    size = (n + chunks - 1) // chunks
+    counts = np.zeros(chunks + 1, np.int64)
+    for c in nb.prange(chunks):
+        s = 0
+        for i in range(c * size, min(n, (c + 1) * size)):
+            if keep_voxel[inv[i]]:
+                s += 1
+        counts[c + 1] = s
+    for c in range(chunks):
+        counts[c + 1] += counts[c]
+    out = np.empty((counts[chunks], 3))
+    for c in nb.prange(chunks):
+        t = counts[c]
+        for i in range(c * size, min(n, (c + 1) * size)):
+            if keep_voxel[inv[i]]:
+                out[t, 0] = xyz[i, 0]
+                out[t, 1] = xyz[i, 1]
+                out[t, 2] = xyz[i, 2]
+                t += 1
+    return out

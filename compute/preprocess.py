@@ -217,13 +217,14 @@ def outlier_stage(ctx, cfg) -> None:
     # centroids of a grid_m grid lie ~grid_m apart: a 3-cell search holds their k neighbours
     keep_v = statistical_outliers(cent, cfg.k, cfg.std_ratio, cell=3.0 * cfg.grid_m)
     ctx.check_cancel()
-    keep = keep_v[inv]
-    ctx.clean_xyz = raw[keep]
-    ctx.clean_intensity = None if ctx.raw_intensity is None else ctx.raw_intensity[keep]
+    from compute.geom_kernel import keep_by_voxel
+
+    ctx.clean_xyz = keep_by_voxel(raw, inv, keep_v, 64)  # = raw[keep_v[inv]], in parallel
+    ctx.clean_intensity = None if ctx.raw_intensity is None else ctx.raw_intensity[keep_v[inv]]
     inten = None if ctx.raw_intensity is None else voxel_mean(ctx.raw_intensity, inv, counts)[keep_v]
     # the voxel stage reuses these centroids when it uses the same grid
     ctx.extra["voxel_cache"] = (cfg.grid_m, cent[keep_v], inten)
-    ctx.extra["outliers_removed"] = int(len(raw) - keep.sum())
+    ctx.extra["outliers_removed"] = int(len(raw) - len(ctx.clean_xyz))
     ctx.raw_xyz = ctx.raw_intensity = None  # free the raw copy; clean_xyz holds what is needed
 
 

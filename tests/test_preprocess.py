@@ -41,6 +41,17 @@ def test_grid_knn_distance_equals_kd_tree(cell):
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
+def test_keep_by_voxel_equals_boolean_indexing():
+    from compute.geom_kernel import keep_by_voxel
+
+    rng = np.random.default_rng(9)
+    xyz = _surface(5000)
+    _, inv, cnt = voxel_grid(xyz, 0.05)
+    keep = rng.random(len(cnt)) > 0.3
+    for chunks in (1, 7, 64):
+        assert (keep_by_voxel(xyz, inv, keep, chunks) == xyz[keep[inv]]).all()
+
+
 def test_outliers_removed_surface_kept():
     rng = np.random.default_rng(1)
     surf = _surface()
