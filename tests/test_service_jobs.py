@@ -198,6 +198,19 @@ def test_fetch_artifacts_verified_and_unknown_names(env, two_jobs, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def _layout(env) -> list[m.Bolt]:
+    """A layout to edit: the simulator's bolts of the test scan as proposed bolts.
+    EvaluateLayout takes any layout, and on this coarse scan (0.9 deg step) the detector
+    rightly finds few or no bolts, so the job's own detections are not enough to edit."""
+    gt = json.loads((env["scan"].parent / "gt.json").read_text())
+    out = [m.Bolt(id=100 + i, centroid=b["head"], head=b["head"], collar=b["collar"], axis=b["axis"],
+                  exposed_length_m=b["exposed_length_m"], roof_deviation_deg=None, trend_deg=0.0,
+                  plunge_deg=90.0, status="proposed", length_m=b["length_m"])
+           for i, b in enumerate(gt["bolts"])]
+    assert len(out) >= 3
+    return out
+
+
 def _moved(b: m.Bolt, dz: float, tilt_deg: float, new_id: int) -> m.Bolt:
     t = math.radians(tilt_deg)
     axis = [math.sin(t), 0.0, math.cos(t)]
@@ -220,8 +233,9 @@ def test_evaluate_layout_matches_the_assessment_function(env, two_jobs):
     assert _adict(a) == _adict(r.assessment)
     assert [b.crossed_plane_ids for b in bolts] == [b.crossed_plane_ids for b in r.bolts]
     # a proposal: every bolt moved and tilted, plus new ones; and a different cone
-    proposal = [_moved(b, 0.1 * (i % 3), 5.0 * i, 1000 + i) for i, b in enumerate(r.bolts)] + \
-               [_moved(r.bolts[0], 0.0, 60.0, 5000)]
+    base = _layout(env)
+    proposal = [_moved(b, 0.1 * (i % 3), 5.0 * i, 1000 + i) for i, b in enumerate(base)] + \
+               [_moved(base[0], 0.0, 60.0, 5000)]
     got_bolts, got, ms = c.evaluate_layout(job_id, proposal, cone_half_angle_deg=25.0)
     want = assess(r.sets, r.planes, proposal, AssessmentConfig(cone_half_angle_deg=25.0))
     assert _adict(got) == _adict(want.assessment) and got.cone_half_angle_deg == 25.0
@@ -229,7 +243,7 @@ def test_evaluate_layout_matches_the_assessment_function(env, two_jobs):
         assert b.inside_cone_set_ids == want.per_bolt[b.id].inside_cone_set_ids
         assert b.crossed_plane_ids == want.per_bolt[b.id].crossed_plane_ids
     # round-trip latency for 200 bolts (benchmark figure; printed, not asserted)
-    many = [_moved(r.bolts[i % len(r.bolts)], 0.01 * i, (7 * i) % 45, i) for i in range(200)]
+    many = [_moved(base[i % len(base)], 0.01 * i, (7 * i) % 45, i) for i in range(200)]
     times = []
     for _ in range(20):
         t0 = time.perf_counter()
@@ -249,17 +263,17 @@ def test_evaluate_layout_bad_inputs(env, two_jobs):
 
     c = env["c"]
     job_id = two_jobs["a"]
-    r = c.result(job_id)
+    base = _layout(env)
     with pytest.raises(ServiceError) as e:
-        c.evaluate_layout(job_id, r.bolts[:1], cone_half_angle_deg=200.0)
+        c.evaluate_layout(job_id, base[:1], cone_half_angle_deg=200.0)
     assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "cone_half_angle_deg" in e.value.details
-    no_axis = to_proto(r.bolts[0])
+    no_axis = to_proto(base[0])
     no_axis.ClearField("axis")
     req = spb.EvaluateLayoutRequest(job_id=job_id, bolts=[no_axis])
     with pytest.raises(ServiceError) as e:
         c._call("EvaluateLayout", req)
     assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "axis" in e.value.details
-    twice = spb.EvaluateLayoutRequest(job_id=job_id, bolts=[to_proto(r.bolts[0])] * 2)
+    twice = spb.EvaluateLayoutRequest(job_id=job_id, bolts=[to_proto(base[0])] * 2)
     with pytest.raises(ServiceError) as e:
         c._call("EvaluateLayout", twice)
     assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and "twice" in e.value.details
@@ -293,12 +307,11 @@ def test_viewer_server_path_fetches_and_evaluates_through_the_service(env, two_j
                                           "--cache", str(tmp_path / "cache"), "--cone-half-angle", "25"]))
     names = {a.name for a in env["c"].artifacts(job_id)}
     assert {q.name for q in (tmp_path / "cache").iterdir()} == names
-    r = env["c"].result(job_id)
-    moved = [dataclasses.replace(b, axis=[0.3, 0.0, 0.954]) for b in r.bolts]
+    moved = [dataclasses.replace(b, axis=[0.3, 0.0, 0.954]) for b in _layout(env)]
     moved[0] = dataclasses.replace(moved[0], status="removed")
     remote = model.evaluate_fn(model.sets, model.planes, moved, model.config)
     local = assess(model.sets, model.planes, moved, model.config)
     assert _adict(remote.assessment) == _adict(local.assessment)
-    assert remote.per_bolt.keys() == local.per_bolt.keys() and r.bolts[0].id not in remote.per_bolt
+    assert remote.per_bolt.keys() == local.per_bolt.keys() and moved[0].id not in remote.per_bolt
     for k, o in local.per_bolt.items():
         assert dataclasses.asdict(remote.per_bolt[k]) == dataclasses.asdict(o), k
