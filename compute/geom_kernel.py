@@ -193,24 +193,40 @@ def group_sorted(keys, order, xyz):
 
 
 @nb.njit(parallel=True, cache=True)
-def grid_knn_mean(data, keys, start, end, key3, dims, h, k, out):
+def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
     """Mean distance from each point to its k nearest other points, exact, on a grid.
 
-    data (N, 3) sorted by cell (edge h); cells: sorted keys (C,), point ranges start/end
-    (C,), integer coords key3 (C, 3). A point's 27 surrounding cells hold every point
-    within h of it, so the answer is exact when its k-th distance is <= h; otherwise the
-    point gets NaN (the caller asks a KD-tree)."""
+    data (N, 3) sorted by cell (edge h, grid corner ``origin`` (3,)); cells: sorted keys
+    (C,), point ranges start/end (C,), integer coords key3 (C, 3). A point's 27 surrounding
+    cells hold every point within h of it, so the answer is exact when its k-th distance is
+    <= h; otherwise the point gets NaN (the caller asks a KD-tree). Its own cell is searched
+    first; a neighbour cell whose box lies farther than the k-th distance so far is skipped
+    (it cannot hold a nearer point, so the result is the same)."""
+    pad = 1e-6  # boxes grown by this (m) against rounding in the cell index
     for c in nb.prange(len(keys)):
         cells = np.empty(27, np.int64)
         m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, -1, cells)
-        lo = start[cells[:m]]
-        hi = end[cells[:m]]
+        for b in range(m):  # own cell first
+            if cells[b] == c:
+                cells[b] = cells[0]
+                cells[0] = c
+                break
         best = np.empty(k + 1)
         for i in range(start[c], end[c]):
             px, py, pz = data[i, 0], data[i, 1], data[i, 2]
             best[:] = np.inf  # the k + 1 smallest squared distances, self included
             for b in range(m):
-                for j in range(lo[b], hi[b]):
+                pos = cells[b]
+                if b > 0:
+                    bx = origin[0] + key3[pos, 0] * h
+                    by = origin[1] + key3[pos, 1] * h
+                    bz = origin[2] + key3[pos, 2] * h
+                    ex = max(0.0, bx - pad - px, px - (bx + h + pad))
+                    ey = max(0.0, by - pad - py, py - (by + h + pad))
+                    ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
+                    if ex * ex + ey * ey + ez * ez > best[k]:
+                        continue
+                for j in range(start[pos], end[pos]):
                     dx = data[j, 0] - px
                     dy = data[j, 1] - py
                     dz = data[j, 2] - pz

@@ -92,7 +92,7 @@ def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.
     key3 = np.stack([keys // (dims[1] * dims[2]), (keys // dims[2]) % dims[1], keys % dims[2]], axis=1)
     out_sorted = np.empty(n)
     grid_knn_mean(xyz[order], keys, start.astype(np.int64), (start + count).astype(np.int64),
-                  key3.astype(np.int64), dims, cell, int(k), out_sorted)
+                  key3.astype(np.int64), dims, cell, int(k), lo.astype(np.float64), out_sorted)
     out = np.empty(n)
     out[order] = out_sorted
     far = np.flatnonzero(np.isnan(out))
