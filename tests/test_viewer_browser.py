@@ -170,6 +170,19 @@ def _gizmo_frame(s, bid):
     return np.asarray(g.position), R, quat_from_z
 
 
+def _settle(state, quiet_s: float = 0.6, timeout: float = T):
+    """Wait until ``state()`` has not changed for ``quiet_s`` seconds."""
+    t0, last, since = time.time(), state(), time.time()
+    while time.time() - t0 < timeout:
+        time.sleep(0.1)
+        now = state()
+        if now != last:
+            last, since = now, time.time()
+        elif time.time() - since >= quiet_s:
+            return
+    raise AssertionError("the model kept changing")
+
+
 def test_gizmo_drag_moves_and_rotates_a_bolt(session):
     s, m = session, session.model
     s.app.select_bolt(2)  # back bolt at y = 7.5, crossing nothing
@@ -184,6 +197,7 @@ def test_gizmo_drag_moves_and_rotates_a_bolt(session):
     b = s.project(pos + R[:, 1] * 0.8 * scale - R[:, 1] * 5.0)
     s.drag(a, b, steps=20)
     wait_until(lambda: np.linalg.norm(m.to_scene(m.bolt(2).collar) - collar) > 1.0, T, "bolt moved")
+    _settle(lambda: (tuple(m.bolt(2).collar), tuple(m.bolt(2).crossed_plane_ids)))  # late drag events
     moved = m.bolt(2)
     assert moved.status == "proposed"
     assert m.surface.tree.query(m.to_scene(moved.collar))[0] < 0.02  # collar kept on the rock
@@ -210,6 +224,7 @@ def test_gizmo_drag_moves_and_rotates_a_bolt(session):
         if turned:
             break
     assert turned, "no gizmo ring turned the bolt"
+    _settle(lambda: (tuple(m.bolt(2).axis), tuple(m.bolt(2).inside_cone_set_ids)))
     b = m.bolt(2)
     expect = fresh(m).per_bolt[2]
     assert b.inside_cone_set_ids == expect.inside_cone_set_ids

@@ -71,6 +71,10 @@ class StereonetWorker:
             except Exception as e:  # a broken plot must not take the viewer down
                 self.error = f"{type(e).__name__}: {e}"
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop and wait for a render in progress (a daemon thread still inside matplotlib
+        when the interpreter exits aborts the process)."""
         self._stop = True
         self._want.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
