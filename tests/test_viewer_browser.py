@@ -131,7 +131,7 @@ def test_clicking_a_bolt_selects_it(session, browser):
         assert 0 < x < W * 0.6 and 0 < y < H
         session.page.mouse.click(x, y)
         wait_until(lambda: session.app.view.selected == 3, T, "selection of bolt 3")
-        assert "bolt 3" in session.app.gui.selection.content
+        wait_until(lambda: "bolt 3" in session.app.gui.selection.content, T, "selection panel")  # set after .selected
         wait_text(watcher, "bolt 3 (asBuilt)")
     finally:
         watcher.close()

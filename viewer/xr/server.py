@@ -204,10 +204,13 @@ class XRServer:
             p = np.asarray(msg["point"], dtype=np.float64).reshape(3)
             if phase == "start":
                 self.model.begin_gesture()
-            self.model.move_bolt(bid, p, snap=True, record=False)
-            with self._lock:
-                self.moves += 1
-                self.gestures += phase == "end"
+            try:
+                self.model.move_bolt(bid, p, snap=True, record=False)
+                with self._lock:
+                    self.moves += 1
+            finally:  # a release over empty space still ends the grab (its point is refused)
+                with self._lock:
+                    self.gestures += phase == "end"
         else:
             raise ValueError(f"unknown message type {kind!r}")
 
