@@ -1,12 +1,70 @@
-"""Fixed-radius neighbourhoods of points: connected components of the radius graph.
+"""Grids of cells over points, and connected components of the radius graph.
 
-``radius_components`` (numba, a grid of cells of edge r and union-find) is the fast path
-used by the joint planes and the bolt candidates; ``radius_components_reference`` is the
-plain KD-tree + sparse-graph version it is tested against. Points (N, 3) float64, metres.
+``sorted_cells`` buckets points (N, 3) into cubic cells (numba keys, a radix argsort) for
+the grid kernels of ``compute.geom_kernel``: the voxel grid and the outlier k-NN search
+(``compute.preprocess``) and ``radius_components`` here. ``radius_components`` (union-find
+over neighbouring cells) is the fast path used by the joint planes and the bolt
+candidates; ``radius_components_reference`` is the plain KD-tree + sparse-graph version it
+is tested against. Points float64, metres.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+MAX_CELLS = 2**62  # linear cell keys are int64
+
+
+def grid_dims(xyz: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Grid corner lo (3,) (the points' minimum) and cells per axis dims (3,) int64."""
+    lo = xyz.min(axis=0)
+    return lo, np.floor((xyz.max(axis=0) - lo) / cell).astype(np.int64) + 1
+
+
+def cell_order(xyz: np.ndarray, cell: float, lo: np.ndarray, dims: np.ndarray,
+               parallel: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Linear cell key (N,) int64 of each point and the stable order (N,) that sorts them.
+
+    ``parallel``: keys by the parallel numba kernel and a radix argsort (large clouds);
+    else plain numpy, which the forked joint-plane workers must use (numba's thread pool
+    is not usable after a fork). Both give the same keys and order."""
+    if not parallel:
+        ijk = np.floor((xyz - lo) / cell).astype(np.int64)
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        return key, np.argsort(key, kind="stable")
+    from compute.geom_kernel import radix_argsort, voxel_keys
+
+    key = np.empty(len(xyz), dtype=np.int64)
+    voxel_keys(xyz, lo, float(cell), dims, key)
+    bits = max(1, int(np.ceil(np.log2(float(dims[0]) * dims[1] * dims[2]))))
+    return key, (radix_argsort(key, bits) if bits <= 44 else np.argsort(key, kind="stable"))
+
+
+@dataclass
+class CellGrid:
+    """Points sorted by cell: ``order`` (N,) sorted -> original index; per occupied cell
+    (C,) its ``keys``, point range ``start``/``end`` in the sorted points, integer coords
+    ``key3`` (C, 3); grid corner ``lo`` (3,), cell edge ``cell`` m, ``dims`` (3,)."""
+
+    order: np.ndarray
+    keys: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    key3: np.ndarray
+    lo: np.ndarray
+    cell: float
+    dims: np.ndarray
+
+
+def sorted_cells(xyz: np.ndarray, cell: float, lo: np.ndarray, dims: np.ndarray,
+                 parallel: bool = True) -> CellGrid:
+    """``CellGrid`` of points xyz (N, 3) contiguous float64 (grid from ``grid_dims``)."""
+    key, order = cell_order(xyz, cell, lo, dims, parallel)
+    keys, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    key3 = np.stack([keys // (dims[1] * dims[2]), (keys // dims[2]) % dims[1], keys % dims[2]], axis=1)
+    return CellGrid(order, keys, start.astype(np.int64), (start + count).astype(np.int64),
+                    key3.astype(np.int64), np.asarray(lo, dtype=np.float64), float(cell), dims)
 
 
 def radius_components_reference(xyz: np.ndarray, link_r: float) -> np.ndarray:
@@ -36,13 +94,8 @@ def radius_components(xyz: np.ndarray, link_r: float) -> np.ndarray:
     r = float(link_r)
     if not r > 0:
         return np.arange(n, dtype=np.int64)
-    lo = p.min(axis=0)
-    ijk = np.floor((p - lo) / r).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
-    if float(dims[0]) * dims[1] * dims[2] > 2**62:  # absurd extent for the radius
+    lo, dims = grid_dims(p, r)
+    if float(dims[0]) * dims[1] * dims[2] > MAX_CELLS:  # absurd extent for the radius
         return radius_components_reference(p, r)
-    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(key, kind="stable")
-    keys, start, count = np.unique(key[order], return_index=True, return_counts=True)
-    return grid_union(p[order], order, keys, start.astype(np.int64), (start + count).astype(np.int64),
-                      ijk[order[start]], dims, r * r)
+    g = sorted_cells(p, r, lo, dims, parallel=False)  # serial: it runs in the plane workers
+    return grid_union(p[g.order], g.order, g.keys, g.start, g.end, g.key3, dims, r * r)

@@ -35,26 +35,26 @@ def voxel_grid_reference(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.n
 
 
 def _voxel_dims(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
-    lo = xyz.min(axis=0)
-    dims = np.floor((xyz.max(axis=0) - lo) / size).astype(np.int64) + 1
-    if float(dims[0]) * dims[1] * dims[2] > 2**62:
+    """``neighbours.grid_dims``, refusing a grid too large for int64 cell keys."""
+    from compute.neighbours import MAX_CELLS, grid_dims
+
+    lo, dims = grid_dims(xyz, size)
+    if float(dims[0]) * dims[1] * dims[2] > MAX_CELLS:
         raise InputError(f"voxel grid of {size} m over an extent of {(dims * size).tolist()} m is too large")
     return lo, dims
 
 
 def voxel_grid(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``voxel_grid_reference``, same output, in numba: keys in one parallel pass, a radix
-    argsort, one grouping pass (no (N, 3) temporaries; ~6x faster on 20 M points)."""
-    from compute.geom_kernel import group_sorted, radix_argsort, voxel_keys
+    argsort, one grouping pass (no (N, 3) temporaries; ~3x faster on 20 M points)."""
+    from compute.geom_kernel import group_sorted
+    from compute.neighbours import cell_order
 
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
     if len(xyz) == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     lo, dims = _voxel_dims(xyz, size)
-    key = np.empty(len(xyz), dtype=np.int64)
-    voxel_keys(xyz, lo, float(size), dims, key)
-    bits = max(1, int(np.ceil(np.log2(float(dims[0]) * dims[1] * dims[2]))))
-    order = radix_argsort(key, bits) if bits <= 44 else np.argsort(key, kind="stable")
+    key, order = cell_order(xyz, size, lo, dims)
     inv, counts, cent = group_sorted(key, order, xyz)
     return cent, inv, counts
 
@@ -64,12 +64,18 @@ def voxel_mean(values: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.nd
     return (np.bincount(inv, weights=values, minlength=len(counts)) / counts).astype(np.float32)
 
 
-def knn_mean_distance_reference(xyz: np.ndarray, k: int, workers: int = -1) -> np.ndarray:
-    """Mean distance (N,) from each point of ``xyz`` (N, 3) to its k nearest others (KD-tree)."""
+def _kd_knn_mean(xyz: np.ndarray, query: np.ndarray, k: int, workers: int = -1) -> np.ndarray:
+    """Mean distance (Q,) from each query point (a point of xyz) to its k nearest others."""
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=workers)
+    tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)
+    d, _ = tree.query(query, k=k + 1, workers=workers)
     return d[:, 1:].mean(axis=1)
+
+
+def knn_mean_distance_reference(xyz: np.ndarray, k: int, workers: int = -1) -> np.ndarray:
+    """Mean distance (N,) from each point of ``xyz`` (N, 3) to its k nearest others (KD-tree)."""
+    return _kd_knn_mean(xyz, xyz, k, workers)
 
 
 def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.ndarray:
@@ -78,30 +84,20 @@ def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.
     ``cell`` (m, default from the point spacing: ``_grid_cell``) bounds the search; points
     whose k-th neighbour is farther than a cell (isolated points, often the outliers
     themselves) are answered by a KD-tree."""
-    from compute.geom_kernel import grid_knn_mean, radix_argsort, voxel_keys
+    from compute.geom_kernel import grid_knn_mean
+    from compute.neighbours import sorted_cells
 
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
-    n = len(xyz)
     cell = float(cell or _grid_cell(xyz, k))
     lo, dims = _voxel_dims(xyz, cell)
-    key = np.empty(n, dtype=np.int64)
-    voxel_keys(xyz, lo, cell, dims, key)
-    bits = max(1, int(np.ceil(np.log2(float(dims[0]) * dims[1] * dims[2]))))
-    order = radix_argsort(key, bits) if bits <= 44 else np.argsort(key, kind="stable")
-    keys, start, count = np.unique(key[order], return_index=True, return_counts=True)
-    key3 = np.stack([keys // (dims[1] * dims[2]), (keys // dims[2]) % dims[1], keys % dims[2]], axis=1)
-    out_sorted = np.empty(n)
-    grid_knn_mean(xyz[order], keys, start.astype(np.int64), (start + count).astype(np.int64),
-                  key3.astype(np.int64), dims, cell, int(k), lo.astype(np.float64), out_sorted)
-    out = np.empty(n)
-    out[order] = out_sorted
+    g = sorted_cells(xyz, cell, lo, dims)
+    out_sorted = np.empty(len(xyz))
+    grid_knn_mean(xyz[g.order], g.keys, g.start, g.end, g.key3, dims, cell, int(k), g.lo, out_sorted)
+    out = np.empty(len(xyz))
+    out[g.order] = out_sorted
     far = np.flatnonzero(np.isnan(out))
     if len(far):
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)
-        d, _ = tree.query(xyz[far], k=k + 1, workers=-1)
-        out[far] = d[:, 1:].mean(axis=1)
+        out[far] = _kd_knn_mean(xyz, xyz[far], k)
     return out
 
 
