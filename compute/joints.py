@@ -19,11 +19,13 @@ All arrays are in the local frame (metres); results are converted with ctx.to_in
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from compute import orientation as ori
+from compute.neighbours import radius_components as components  # (M, 3), link m -> labels (M,)
 
 _S2 = np.sqrt(2.0)
 
@@ -166,13 +168,6 @@ class PlaneFit:
     outline: np.ndarray | None = None
     area: float = 0.0
     extent: float = 0.0
-
-
-def components(xyz: np.ndarray, link_r: float) -> np.ndarray:
-    """Connected components of points (M, 3) linked within ``link_r`` m -> labels (M,)."""
-    from compute.neighbours import radius_components
-
-    return radius_components(xyz, link_r)
 
 
 def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -460,9 +455,8 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
     fits = []
     for c in np.flatnonzero(counts >= min_points):
         comp = order[starts[c]:starts[c + 1]]
-        subs = split_component(p[comp], pn[comp], link_r, min_points, inlier, cfg.max_angle_deg,
-                               max_rms, seed=int(c), min_purity=cfg.min_purity)
-        for sub in subs:
+        for sub in split_component(p[comp], pn[comp], link_r, min_points, inlier, cfg.max_angle_deg,
+                                   max_rms, seed=int(c), min_purity=cfg.min_purity):
             idx = comp[sub]
             cen, n, rms = fit_plane(p[idx])
             if ori.axial_angle_deg(n, set_normal) > cfg.max_angle_deg or rms > max_rms:
@@ -623,7 +617,6 @@ def _die_with_parent(parent_pid: int) -> None:
     """Pool worker initializer: SIGKILL this process when its parent dies (Linux
     PR_SET_PDEATHSIG), e.g. a service worker killed for ignoring a cancel."""
     import ctypes
-    import os
     import signal
 
     try:
@@ -644,27 +637,22 @@ class _SetPool:
     the thread pools (numba parallel, OpenMP) that are unsafe after a fork."""
 
     def __init__(self, workers: int, n_points: int, min_parallel: int = 300_000):
-        import os
-
         n = workers if workers and workers > 0 else len(os.sched_getaffinity(0))
         self.n = n if n_points >= min_parallel else 1
         self._ex = None
-        self._daemon = None
+        self._daemonic = None  # this process, when it is daemonic (its flag is lifted meanwhile)
 
     def __enter__(self) -> "_SetPool":
         if self.n > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            import os
-
             # the service runs pipelines in daemonic worker processes, which multiprocessing
             # forbids to start children; ours are killed when this process dies
             # (``_die_with_parent``), so they cannot outlive it
             me = mp.current_process()
-            self._daemon = me.daemon
-            if self._daemon:
-                me.daemon = False
+            if me.daemon:
+                self._daemonic, me.daemon = me, False
             self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("fork"),
                                            initializer=_die_with_parent, initargs=(os.getpid(),))
         return self
@@ -672,10 +660,8 @@ class _SetPool:
     def __exit__(self, exc_type, exc, tb) -> None:
         if self._ex is not None:
             self._ex.shutdown(wait=exc_type is None, cancel_futures=True)
-        if self._daemon:
-            import multiprocessing as mp
-
-            mp.current_process().daemon = True
+        if self._daemonic is not None:
+            self._daemonic.daemon = True
 
     def map_sets(self, jobs: dict, check_cancel):
         """Yield (set, fits) for packed ``set_planes`` arguments per set, largest set first
@@ -703,8 +689,6 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
     planar too, and the cones about them cut off part of a set). Sets run in ``pool``."""
     xyz, nsets = ctx.xyz, len(means)
     passes = max(1, cfg.passes)
-    fits, lab, pa = [], np.zeros(0, dtype=np.int64), np.zeros(0)
-    pmeans = np.full((nsets, 3), np.nan)
     f_idx = np.flatnonzero(flat)
     for it in range(passes):
         grown = np.full(len(xyz), -1, dtype=np.int32)
@@ -740,8 +724,9 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
 def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
     persistence_m, plane_fisher_k, plane_alpha95_deg. Sets are re-estimated from their
-    planes (``mixture_planes``); sets without planes, or whose planes cover less than cfg.min_set_area_share of all plane
-    area, are dropped (and the rest renumbered by plane area)."""
+    planes (``mixture_planes``); sets without planes, or whose planes cover less than
+    cfg.min_set_area_share of all plane area, are dropped (and the rest renumbered by
+    plane area)."""
     from compute.errors import InputError
     from compute.model import Plane
 

@@ -229,7 +229,7 @@ def test_geometry_of_true_bar_points(scene):
     xyz, cls, gt, cent, curv, lin = scene
     tree = cKDTree(cent)
     bar_pts = xyz[cls == 3]
-    from compute.bolts.candidates import radius_components
+    from compute.neighbours import radius_components
 
     lab = radius_components(bar_pts, 0.03)
     assert lab.max() + 1 == len(gt)

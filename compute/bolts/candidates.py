@@ -10,13 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def radius_components(xyz: np.ndarray, link_m: float) -> np.ndarray:
-    """Connected components of points linked within ``link_m``. xyz (N, 3) -> labels (N,)
-    (``compute.neighbours.radius_components``, shared with the joint planes)."""
-    from compute.neighbours import radius_components as fast
-
-    return fast(xyz, link_m)
+from compute.neighbours import radius_components
 
 
 def candidate_components(xyz: np.ndarray, curvature: np.ndarray, percentile: float,

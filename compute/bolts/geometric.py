@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from compute.bolts.candidates import label_groups, radius_components
+from compute.bolts.candidates import label_groups
 from compute.bolts.geometry import _line_dist, fit_line
 from compute.bolts.roi import RoiSet
+from compute.neighbours import radius_components
 
 
 def predict_pool(rois: RoiSet, linearity_min: float = 0.6, link_m: float = 0.02,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from compute.bolts.candidates import radius_components
+from compute.neighbours import radius_components
 
 
 @dataclass
