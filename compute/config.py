@@ -55,8 +55,21 @@ class FloorConfig:
     iterations: int = 500
     threshold_m: float = 0.5
     rigidness: int = 3
+    # not in the paper: give back floor points on steep surfaces above the local floor level
+    # (the lowest 0.5 m of the walls, which CSF's threshold takes with the floor)
+    wall_foot: bool = True
+    wall_foot_min_height_m: float = 0.1
+    wall_foot_max_normal_z: float = 0.6  # |normal z| below this is a steep (wall) surface
+    wall_foot_radius_m: float = 0.1  # PCA radius of the normal
+    wall_foot_cell_m: float = 0.25  # column size of the local floor level
 
     def validate(self):
+        _check(0 <= self.wall_foot_min_height_m <= 5, "floor.wall_foot_min_height_m",
+               self.wall_foot_min_height_m, "0..5 m")
+        _check(0 < self.wall_foot_max_normal_z <= 1, "floor.wall_foot_max_normal_z",
+               self.wall_foot_max_normal_z, "0..1")
+        _check(0 < self.wall_foot_radius_m <= 1, "floor.wall_foot_radius_m", self.wall_foot_radius_m, "0..1 m")
+        _check(0 < self.wall_foot_cell_m <= 5, "floor.wall_foot_cell_m", self.wall_foot_cell_m, "0..5 m")
         _check(1 <= self.cloth_resolution_factor <= 1000, "floor.cloth_resolution_factor",
                self.cloth_resolution_factor, "1..1000")
         _check(1 <= self.iterations <= 10000, "floor.iterations", self.iterations, "1..10000")
@@ -124,6 +137,7 @@ class JointPlanesConfig:
     relabel_iterations: int = 30  # EM iterations: set means from their planes (joints.mixture_planes)
     set_max_kappa: float = 100.0  # ... a set's Fisher K there is capped (no tighter than ~6 deg)
     background_share: float = 0.1  # ... initial share of planes belonging to no set
+    set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
@@ -136,6 +150,7 @@ class JointPlanesConfig:
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
         _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
         _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
+        _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
         _check(self.parallel_min_points >= 0, "joint_planes.parallel_min_points", self.parallel_min_points, ">= 0")
 
 

@@ -196,6 +196,45 @@ def cloth_floor(xyz: np.ndarray, resolution: float, iterations: int = 500, thres
     return mask
 
 
+def wall_foot(xyz: np.ndarray, floor: np.ndarray, radius: float = 0.1, cell: float = 0.25,
+              min_height: float = 0.1, max_normal_z: float = 0.6) -> np.ndarray:
+    """Floor points that are really the foot of a wall: mask (N,) bool, a subset of ``floor``.
+
+    CSF calls everything within its threshold (0.5 m) of the cloth floor, which takes the
+    lowest half metre of every wall and the joint faces exposed there. A floor point is
+    given back when it stands more than ``min_height`` m above the local floor level
+    (lowest 10 % of floor heights in its ``cell`` m column, minimum over the 3 x 3 columns
+    around it) and its surface is steep: |normal z| < ``max_normal_z`` from a PCA over
+    ``radius`` m of the floor points. xyz (N, 3) local frame, z up; floor (N,) bool.
+    """
+    from compute.features import compute_features
+
+    idx = np.flatnonzero(floor)
+    out = np.zeros(len(xyz), dtype=bool)
+    if len(idx) < 10:
+        return out
+    f = xyz[idx]
+    ij = np.floor((f[:, :2] - f[:, :2].min(0)) / cell).astype(np.int64)
+    nx, ny = int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1
+    key = ij[:, 0] * ny + ij[:, 1]
+    order = np.lexsort((f[:, 2], key))
+    ks, start = np.unique(key[order], return_index=True)
+    n = np.diff(np.append(start, len(order)))
+    low = np.full(nx * ny, np.inf)
+    low[ks] = f[order[start + (n // 10)], 2]  # 10th percentile of each column
+    grid = low.reshape(nx, ny)
+    pad = np.pad(grid, 1, constant_values=np.inf)
+    level = np.min([pad[1 + a:1 + a + nx, 1 + b:1 + b + ny] for a in (-1, 0, 1) for b in (-1, 0, 1)], axis=0)
+    h = f[:, 2] - level.ravel()[key]
+    band = np.flatnonzero(h > min_height)
+    if len(band) == 0:
+        return out
+    feats = compute_features(f, radius, query=f[band])
+    steep = (feats.count >= 5) & (np.abs(feats.normals[:, 2]) < max_normal_z)
+    out[idx[band[steep]]] = True
+    return out
+
+
 # ---- stages ----------------------------------------------------------------------------
 def _raw(ctx):
     if ctx.raw_xyz is None:
@@ -256,6 +295,12 @@ def floor_stage(ctx, cfg) -> None:
     ctx.progress("floor", 0.2, f"cloth simulation, resolution {res:.3f} m, {cfg.iterations} iterations")
     floor = cloth_floor(xyz, res, cfg.iterations, cfg.threshold_m, cfg.rigidness)
     ctx.check_cancel()
+    if cfg.wall_foot and floor.any():
+        ctx.progress("floor", 0.8, "giving back the foot of the walls")
+        back = wall_foot(xyz, floor, cfg.wall_foot_radius_m, cfg.wall_foot_cell_m,
+                         cfg.wall_foot_min_height_m, cfg.wall_foot_max_normal_z)
+        ctx.extra["wall_foot_points"] = int(back.sum())
+        floor &= ~back
     if floor.all():
         ctx.result.messages.append("floor removal classified every point as floor; kept them all")
         floor[:] = False

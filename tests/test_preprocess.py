@@ -4,7 +4,7 @@ import pytest
 
 from compute.preprocess import (cloth_floor, knn_mean_distance, knn_mean_distance_reference,
                                 point_spacing, statistical_outliers, support_radius, voxel_grid,
-                                voxel_grid_reference)
+                                voxel_grid_reference, wall_foot)
 
 
 def _surface(n=20000, seed=0):
@@ -92,6 +92,34 @@ def test_cloth_floor_separates_floor_from_back():
     assert m[:n].mean() > 0.95
     lowwall = back[:, 2] < 0.3 + 0.2
     assert m[n:][~lowwall].mean() < 0.01
+
+
+def test_wall_foot_gives_back_the_lowest_half_metre_of_the_walls():
+    """CSF's 0.5 m threshold takes the foot of both walls with the floor; wall_foot gives
+    the steep wall points back and keeps the floor, its ruts and a muck pile as floor."""
+    rng = np.random.default_rng(5)
+    n = 60000
+    x, y = rng.uniform(0, 10, n), rng.uniform(0.0, 4.0, n)
+    pile = np.clip(0.4 * (1 - ((x - 7) ** 2 + (y - 1.2) ** 2) / 1.0), 0, None)
+    z0 = lambda x, y: 0.02 * x + 0.01 * y  # noqa: E731  (grade and crossfall)
+    floor = np.c_[x, y, z0(x, y) + pile + 0.01 * rng.standard_normal(n)
+                  - 0.06 * np.exp(-0.5 * ((y - 1.0) / 0.15) ** 2)]
+    walls = []
+    for wy in (0.0, 4.0):
+        m = 20000
+        wx, wz = rng.uniform(0, 10, m), rng.uniform(0, 3.0, m)
+        walls.append(np.c_[wx, np.full(m, wy) + 0.003 * rng.standard_normal(m), z0(wx, wy) + wz])
+    wall = np.concatenate(walls)
+    xyz = np.concatenate([floor, wall])
+    csf = cloth_floor(xyz, resolution=0.5, iterations=300, threshold=0.5)
+    back = wall_foot(xyz, csf, radius=0.1, cell=0.25, min_height=0.1, max_normal_z=0.6)
+    assert not (back & ~csf).any()  # only floor points are given back
+    h = wall[:, 2] - z0(wall[:, 0], wall[:, 1])
+    foot = csf[n:] & (h > 0.15)
+    assert foot.sum() > 1000  # CSF did take the wall foot ...
+    assert back[n:][foot].mean() > 0.9  # ... and it comes back
+    flat, on_pile = pile == 0, pile > 0.05
+    assert back[:n][flat].mean() < 0.002 and back[:n][on_pile].mean() < 0.02
 
 
 def test_cloth_floor_is_deterministic():
