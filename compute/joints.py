@@ -537,7 +537,8 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
 
 def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
                    iterations: int = 30, background: float = 0.1,
-                   kappa_range: tuple[float, float] = (5.0, 100.0)) -> tuple[np.ndarray, np.ndarray]:
+                   kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -551,8 +552,13 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     1/(2 pi). ``kappa_range`` bounds kappa: with no upper bound one large, tight joint
     gives its set a narrow cone and the set's other joints go to a neighbour (measured on
     the paper-fabric drives 201-203: mean |ddip| 1.82/3.85/1.13 deg uncapped, 1.47/3.89/1.17
-    at 100). Returns (labels (P,): the most likely set, -1 for the background or beyond
-    ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight).
+    at 100). With ``merge_spread`` > 0, two sets whose means are closer than
+    merge_spread x (theta_a + theta_b), theta = 81 deg / sqrt(kappa) the angle holding 63 %
+    of a Fisher set, are one set whose layers scatter widely (e.g. 75/308 and 60/308 on
+    drive 201, one simulated set of K 60): the smaller joins the larger and EM runs again.
+    Returns (labels (P,): the most likely set, -1 for the background or beyond
+    ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight or
+    merged into another).
     """
     labels, means = relabel_planes(normals, areas, labels, max_angle_deg, iterations=1)
     k = len(means)
@@ -576,26 +582,45 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
         return (np.log(share[:-1]) + np.log(kap / (2 * np.pi)) + kap * (c - 1.0), c,
                 np.full(len(n), np.log(share[-1] / (2 * np.pi))))
 
-    for _ in range(iterations):
-        lp, _, lb = log_density()
-        logp = np.concatenate([lp, lb[:, None]], axis=1)
-        logp -= logp.max(axis=1, keepdims=True)
-        r = np.exp(logp)
-        r /= r.sum(axis=1, keepdims=True)
-        w = r * a[:, None]  # (P, K + 1)
-        share = np.clip(w.sum(axis=0), 1e-9, None)
-        share /= share.sum()
-        for j in range(len(M)):
-            if w[:, j].sum() <= 1e-9:
-                continue
-            M[j] = ori.orientation_tensor_mean(n, w[:, j])
-            rbar = float((w[:, j] * np.abs(n @ M[j])).sum() / w[:, j].sum())
-            kap[j] = np.clip(1.0 / max(1.0 - rbar, 1e-9), *kappa_range)
+    def em():
+        nonlocal share
+        for _ in range(iterations):
+            lp, _, lb = log_density()
+            logp = np.concatenate([lp, lb[:, None]], axis=1)
+            logp -= logp.max(axis=1, keepdims=True)
+            r = np.exp(logp)
+            r /= r.sum(axis=1, keepdims=True)
+            w = r * a[:, None]  # (P, K + 1)
+            share = np.clip(w.sum(axis=0), 1e-9, None)
+            share /= share.sum()
+            for j in range(len(M)):
+                if w[:, j].sum() <= 1e-9:
+                    continue
+                M[j] = ori.orientation_tensor_mean(n, w[:, j])
+                rbar = float((w[:, j] * np.abs(n @ M[j])).sum() / w[:, j].sum())
+                kap[j] = np.clip(1.0 / max(1.0 - rbar, 1e-9), *kappa_range)
+
+    ids = np.flatnonzero(live)
+    em()
+    while merge_spread > 0 and len(M) > 1:
+        theta = 81.0 / np.sqrt(kap)
+        ang = ori.axial_angle_deg(M[:, None, :], M[None, :, :])
+        close = ang < merge_spread * (theta[:, None] + theta[None, :])
+        np.fill_diagonal(close, False)
+        if not close.any():
+            break
+        j, l = np.unravel_index(np.argmin(np.where(close, ang, np.inf)), ang.shape)
+        small = l if share[l] < share[j] else j
+        big = j if small == l else l
+        share[big] += share[small]
+        keep = np.arange(len(M)) != small
+        M, kap, ids = M[keep], kap[keep], ids[keep]
+        share = np.append(share[:-1][keep], share[-1])
+        em()
     logp, c, lb = log_density()
     best = np.argmax(logp, axis=1)
     bg = lb > logp.max(axis=1)
     far = c[np.arange(len(n)), best] < np.cos(np.radians(max_angle_deg))
-    ids = np.flatnonzero(live)
     out = np.where(bg | far, -1, ids[best])
     means = np.full((k, 3), np.nan)
     for j, kk in enumerate(ids):
@@ -714,7 +739,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         pn = np.array([f.normal for f in fits])
         pa = np.array([f.area for f in fits])
         lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
-                                     cfg.background_share, (5.0, cfg.set_max_kappa))
+                                     cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans
@@ -783,7 +808,8 @@ def planes_stage(ctx, cfg) -> None:
         ctx.result.messages.append(
             f"{dropped} pole cluster(s) dropped: no joint plane of at least {min_pts} points, or "
             f"their planes cover less than {cfg.min_set_area_share:.0%} of the plane area, or none is "
-            f"{cfg.min_set_plane_area_m2} m2 (not a joint set)")
+            f"{cfg.min_set_plane_area_m2} m2 (not a joint set), or merged into a set within their "
+            f"joint spread")
     if nsets and not sets:
         ctx.result.messages.append("no joint sets: no planar rock face found (e.g. all shotcrete)")
     ctx.set_id, ctx.plane_id = new_set_id, plane_id

@@ -260,6 +260,30 @@ def test_mixture_planes_shares_the_border_of_touching_sets_by_likelihood():
     assert (lab[:60] == 0).mean() > 0.95
 
 
+def test_mixture_planes_merges_one_widely_scattered_set_but_keeps_distinct_sets():
+    """One set of K 60 whose planes the pole clustering split in two (steep and shallow
+    halves, ~13 deg apart) is one set again with merge_spread 1; a second set 35 deg away
+    stays apart; with merge_spread 0 the split stays."""
+    from compute.joints import mixture_planes
+
+    rng = np.random.default_rng(7)
+    wide, other = ori.dip_dd_to_normal(70, 310), ori.dip_dd_to_normal(62, 276)
+    na, nb = _fisher(wide, 60.0, 160, rng), _fisher(other, 60.0, 100, rng)
+    n = np.concatenate([na, nb])
+    area = rng.uniform(0.2, 1.5, len(n))
+    dip = np.array([ori.normal_to_dip_dd(v)[0] for v in na])
+    init = np.concatenate([np.where(dip > 70, 0, 1), np.full(len(nb), 2)])  # wide set split at its mean dip
+    truth = ori.orientation_tensor_mean(na, area[:len(na)])
+    lab, means = mixture_planes(n, area, init, 25.0, iterations=30, background=0.05, merge_spread=1.0)
+    live = np.flatnonzero(np.isfinite(means[:, 0]))
+    assert len(live) == 2
+    k = live[np.argmin([ori.axial_angle_deg(means[j], truth) for j in live])]
+    assert ori.axial_angle_deg(means[k], truth) < 1.5
+    assert (lab[:len(na)] == k).mean() > 0.9 and (lab[len(na):] == k).mean() < 0.1
+    _, split = mixture_planes(n, area, init, 25.0, iterations=30, background=0.05, merge_spread=0.0)
+    assert np.isfinite(split[:, 0]).sum() == 3
+
+
 def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
 
