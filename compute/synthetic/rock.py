@@ -114,8 +114,8 @@ def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) ->
         disp = disp + np.where((kind == 1).reshape(shape), hb, 0.0)
     # shotcrete: smooth layer that fills the breakout relief, ~5 cm inside the rock surface
     mask = fraction_mask(smooth_field(rng, shape, 1.2 / res), cfg.shotcrete_fraction)
-    if base_class == "face":
-        mask = np.zeros(shape)  # the fresh face is not sprayed
+    if base_class == "face" and cfg.shotcrete_fraction < 1.0:
+        mask = np.zeros(shape)  # the fresh face is not sprayed, unless no rock is left bare
     if mask.any():
         from scipy.ndimage import gaussian_filter
 
