@@ -250,3 +250,51 @@ def test_bad_option_is_named():
 
     with pytest.raises(InputError, match="angular_step_deg"):
         SimConfig.small(angular_step_deg=0.0)
+
+
+def test_step_walls_are_flagged_and_give_no_returns(sim):
+    """The height-field surface joins a shallow face to a deep one with curtain triangles
+    along the breakout direction; they are flagged as shadow and the scanner gets no
+    return from them (a recast of 20 000 returns lands on no shadow triangle)."""
+    from compute.synthetic.mesh import triangle_areas
+    from compute.synthetic.scanner import Caster
+
+    m = sim.scene
+    shell = np.isin(m.class_id, [CLASS_ID["rock"], CLASS_ID["face"]])
+    area = triangle_areas(m.vertices, m.triangles)
+    share = area[m.shadow & shell].sum() / area[shell].sum()
+    assert 0.05 < share < 0.8
+    assert not (m.shadow & (m.plane_id >= 0)).any()  # joint faces are never shadowed
+    assert not (m.shadow & (m.class_id == CLASS_ID["shotcrete"])).any()
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(sim.xyz), 20000, replace=False)
+    st = (sim.stations - sim.offset)[sim.labels["station_id"][pick]]
+    hit = sim.xyz_clean[pick] - sim.offset
+    d = hit - st
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    _, tri, _ = Caster(m.vertices, m.triangles).cast(st, d)
+    ok = tri >= 0
+    assert ok.mean() > 0.99 and not m.shadow[tri[ok]].any()
+
+
+def test_step_wall_flag_on_a_synthetic_step():
+    """A flat face, a 0.4 m step along the breakout direction, a deeper flat face: only
+    the step's triangles are flagged; a joint-labelled or sprayed step is not."""
+    from compute.synthetic.mesh import grid_triangles
+    from compute.synthetic.rock import _step_walls
+
+    n0, n1 = 20, 10
+    u = np.arange(n0) * 0.025
+    U, V = np.meshgrid(u, np.arange(n1) * 0.025, indexing="ij")
+    depth = np.where(U > 0.24, 0.4, 0.0)  # the step between grid columns 9 and 10
+    xyz = np.stack([U, V, depth], axis=-1).reshape(-1, 3)
+    d = np.tile([0.0, 0.0, 1.0], (len(xyz), 1))
+    tris = grid_triangles(n0, n1)
+    none = np.full(len(tris), -1)
+    flag = _step_walls(xyz, tris, d, none, np.zeros(len(tris), bool), 15.0)
+    col = xyz[tris][:, :, 0]
+    on_step = (col.min(axis=1) < 0.24) & (col.max(axis=1) > 0.24)
+    assert on_step.any() and (flag == on_step).all()
+    assert not _step_walls(xyz, tris, d, np.zeros(len(tris), int), np.zeros(len(tris), bool), 15.0).any()
+    assert not _step_walls(xyz, tris, d, none, np.ones(len(tris), bool), 15.0).any()
+    assert not _step_walls(xyz, tris, d, none, np.zeros(len(tris), bool), 0.0).any()

@@ -8,7 +8,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("out", metavar="OUT", help="output folder (scan.ply, labels.ply, gt.json)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument("--preset", choices=("small", "paper"), default="small",
-                   help="small: <1 M points in seconds; paper: ~22 M points, ~115 bolts")
+                   help="small: <1 M points in seconds; paper: ~21 M points, ~115 bolts")
     p.add_argument("--fabric", choices=("paper", "bedding"), default="paper",
                    help="joint sets: paper Scan-1 (6 sets) or bedding (flat bedding + cross set)")
     p.add_argument("--no-bolts", action="store_true", help="no rock bolts")

@@ -83,6 +83,9 @@ class SimConfig:
     block_removal_p: float = 0.95  # share of rock blocks touching the design that fell out
     roughness_m: float = 0.0015  # rms small-scale roughness on joint faces
     shotcrete_fraction: float = 0.12
+    # step walls between a shallow and a deep face that stand within this angle of the
+    # breakout direction are unseen undercuts: they give no returns (0: they do)
+    step_wall_shadow_deg: float = 15.0
     # support
     bolts: bool = True
     bolt_spacing_m: tuple = (1.4, 1.3)  # ring spacing along the drive, spacing around the back
@@ -115,7 +118,7 @@ class SimConfig:
 
     @classmethod
     def paper(cls, seed: int = 0, **overrides) -> "SimConfig":
-        """Paper-sized: ~22 M raw points, ~115 bolts (1.5 m pattern), six sets, 40 m drive,
+        """Paper-sized: ~21 M raw points, ~115 bolts (1.5 m pattern), six sets, 40 m drive,
         4 stations at 0.095 deg (~45 raw points on a visible bolt bar)."""
         base = dict(seed=seed, name="paper", length_m=40.0, width_m=5.2, height_m=4.8,
                     wall_height_m=3.1, stations=4, angular_step_deg=0.095, bolted_from_m=2.0,
@@ -141,6 +144,8 @@ class SimConfig:
              1.0 <= self.wall_height_m < self.height_m - 0.3, "1 m .. height_m - 0.3"),
             ("shotcrete_fraction", self.shotcrete_fraction, 0.0 <= self.shotcrete_fraction <= 1.0,
              "0..1"),
+            ("step_wall_shadow_deg", self.step_wall_shadow_deg, 0.0 <= self.step_wall_shadow_deg <= 45.0,
+             "0..45 deg"),
             ("stations", self.stations, 1 <= int(self.stations) <= 50, "1..50"),
             ("angular_step_deg", self.angular_step_deg, 0.02 <= self.angular_step_deg <= 5.0,
              "0.02..5 deg"),

@@ -23,6 +23,7 @@ class Part:
     bolt_id: np.ndarray
     reflectivity: np.ndarray  # (T,) float32 material albedo for the intensity model
     object_id: np.ndarray | None = None  # (T,) int32 distractor object id (None: all -1)
+    shadow: np.ndarray | None = None  # (T,) bool: the scanner gets no return here (None: none)
 
     @classmethod
     def uniform(cls, vertices, triangles, cls_name: str, reflectivity: float,
@@ -51,8 +52,11 @@ class Scene:
         cat = lambda name: np.concatenate([getattr(p, name) for p in self.parts])  # noqa: E731
         obj = np.concatenate([p.object_id if p.object_id is not None
                               else np.full(len(p.triangles), -1, np.int32) for p in self.parts])
+        shadow = np.concatenate([p.shadow if p.shadow is not None
+                                 else np.zeros(len(p.triangles), bool) for p in self.parts])
         return Part(np.concatenate(vs), np.concatenate(ts), cat("class_id"), cat("set_id"),
-                    cat("plane_id"), cat("bolt_id"), cat("reflectivity"), obj.astype(np.int32))
+                    cat("plane_id"), cat("bolt_id"), cat("reflectivity"), obj.astype(np.int32),
+                    shadow)
 
 
 def grid_triangles(n0: int, n1: int) -> np.ndarray:

@@ -104,6 +104,27 @@ def build_face(rng, cfg, frame: DriveFrame, prof: Profile, planes: JointPlanes,
     return _surface(rng, cfg, frame, planes, p0, d, V.shape, res, "face", barrels=None)
 
 
+def _step_walls(xyz, tris, d, tri_plane, sprayed, within_deg: float) -> np.ndarray:
+    """(T,) bool: unlabelled bare-rock triangles standing within ``within_deg`` of the
+    breakout direction ``d`` (V, 3): the grid joins a shallow face to a deep one there.
+
+    The surface is a height field along d, so where the side of a block that stayed is
+    (nearly) parallel to d or overhangs the hole beside it, the grid cannot follow that
+    joint and joins the two faces with a "curtain". The curtain is not a real surface; a
+    scanner would see the undercut joint at a grazing angle or not at all, so it gives no
+    returns (a shadow), instead of a false planar wall at right angles to the excavation.
+    """
+    if within_deg <= 0:
+        return np.zeros(len(tris), bool)
+    a, b, c = xyz[tris[:, 0]], xyz[tris[:, 1]], xyz[tris[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    dm = d[tris].mean(axis=1)
+    dm /= np.maximum(np.linalg.norm(dm, axis=1, keepdims=True), 1e-12)
+    steep = np.abs(np.einsum("ij,ij->i", n, dm)) < np.sin(np.radians(within_deg))
+    return steep & (tri_plane < 0) & ~sprayed
+
+
 def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) -> SurfaceGrid:
     depth, plane, kind = breakout_depth(rng, planes, p0, d, shape, frame.es,
                                         cfg.overbreak_max_m, cfg.block_removal_p)
@@ -137,6 +158,7 @@ def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) ->
     tri_set = np.where(tri_plane >= 0, planes.layer_set()[np.maximum(tri_plane, 0)], -1).astype(np.int32)
     refl = np.where(sc_tri, REFLECT["shotcrete"], REFLECT["rock"]).astype(np.float32)
     refl = refl * (1 + 0.08 * rng.standard_normal(len(tris))).astype(np.float32)
-    part = Part(xyz, tris, cls, tri_set, tri_plane, np.full(len(tris), -1, np.int32), refl)
+    part = Part(xyz, tris, cls, tri_set, tri_plane, np.full(len(tris), -1, np.int32), refl,
+                shadow=_step_walls(xyz, tris, d, tri_plane, sc_tri, cfg.step_wall_shadow_deg))
     k = np.where(mflat > 0.5, 4, kind).astype(np.int8)
     return SurfaceGrid(part, plane, k, shape, p0, d)

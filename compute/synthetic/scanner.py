@@ -106,6 +106,8 @@ def scan(rng, cfg, merged: Part, caster: Caster, stations: np.ndarray) -> Return
         inc = np.degrees(np.arccos(np.clip(cosi, 0, 1)))
         p_drop = 0.002 + 0.9 * np.clip((inc - 62.0) / 26.0, 0.0, 1.0) ** 2
         keep = hit & (rng.random(len(th)) >= p_drop)
+        if merged.shadow is not None:  # unseen undercuts (rock.py: _step_walls)
+            keep &= ~merged.shadow[np.maximum(tri, 0)]
         mixed = keep & np.isfinite(bg) & (rng.random(len(th)) < cfg.mixed_pixel_p)
         idx = np.flatnonzero(keep)
         r_fg = th[idx]
