@@ -247,6 +247,29 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
 
 
 @nb.njit(parallel=True, cache=True)
+def bounds(xyz, chunks):
+    """Per-axis minimum and maximum (3,) each of xyz (N, 3), N > 0; ``chunks`` pieces."""
+    n = len(xyz)
+    size = (n + chunks - 1) // chunks
+    lo = np.full((chunks, 3), np.inf)
+    hi = np.full((chunks, 3), -np.inf)
+    for c in nb.prange(chunks):
+        for i in range(c * size, min(n, (c + 1) * size)):
+            for a in range(3):
+                v = xyz[i, a]
+                if v < lo[c, a]:
+                    lo[c, a] = v
+                if v > hi[c, a]:
+                    hi[c, a] = v
+    out_lo = np.empty(3)
+    out_hi = np.empty(3)
+    for a in range(3):
+        out_lo[a] = lo[:, a].min()
+        out_hi[a] = hi[:, a].max()
+    return out_lo, out_hi
+
+
+@nb.njit(parallel=True, cache=True)
 def keep_by_voxel(xyz, inv, keep_voxel, chunks):
     """Rows of xyz (N, 3) whose voxel inv[i] is kept (keep_voxel (V,) bool), in order ->
     (M, 3), the same as xyz[keep_voxel[inv]]; ``chunks`` parallel pieces."""

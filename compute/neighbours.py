@@ -16,10 +16,18 @@ import numpy as np
 MAX_CELLS = 2**62  # linear cell keys are int64
 
 
-def grid_dims(xyz: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Grid corner lo (3,) (the points' minimum) and cells per axis dims (3,) int64."""
-    lo = xyz.min(axis=0)
-    return lo, np.floor((xyz.max(axis=0) - lo) / cell).astype(np.int64) + 1
+def grid_dims(xyz: np.ndarray, cell: float, parallel: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Grid corner lo (3,) (the points' minimum) and cells per axis dims (3,) int64.
+
+    ``parallel``: the bounds from one parallel numba pass over contiguous xyz (N, 3)
+    (``geom_kernel.bounds``; 20 M points: ~0.1 s against ~1 s for min and max)."""
+    if parallel and len(xyz) and xyz.flags.c_contiguous and xyz.dtype == np.float64:
+        from compute.geom_kernel import bounds
+
+        lo, hi = bounds(xyz, 64)
+    else:
+        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+    return lo, np.floor((hi - lo) / cell).astype(np.int64) + 1
 
 
 def cell_order(xyz: np.ndarray, cell: float, lo: np.ndarray, dims: np.ndarray,

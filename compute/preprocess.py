@@ -38,7 +38,7 @@ def _voxel_dims(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """``neighbours.grid_dims``, refusing a grid too large for int64 cell keys."""
     from compute.neighbours import MAX_CELLS, grid_dims
 
-    lo, dims = grid_dims(xyz, size)
+    lo, dims = grid_dims(xyz, size, parallel=True)
     if float(dims[0]) * dims[1] * dims[2] > MAX_CELLS:
         raise InputError(f"voxel grid of {size} m over an extent of {(dims * size).tolist()} m is too large")
     return lo, dims

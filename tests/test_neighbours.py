@@ -38,3 +38,16 @@ def test_boundary_loop_matches_reference():
     kept = tri[le < 0.06]
     fast, ref = _longest_boundary_loop(kept), _longest_boundary_loop_reference(kept)
     assert len(ref) > 50 and fast.tolist() == ref.tolist()
+
+
+def test_grid_dims_parallel_bounds_equal_numpy():
+    from compute.neighbours import grid_dims
+
+    rng = np.random.default_rng(3)
+    xyz = rng.normal(size=(100_003, 3)) * [30.0, 5.0, 2.0] + [402310.0, 7005120.0, -1240.0]
+    for cell in (0.02, 0.37):
+        lo_a, dims_a = grid_dims(xyz, cell)
+        lo_b, dims_b = grid_dims(xyz, cell, parallel=True)
+        assert np.array_equal(lo_a, lo_b) and np.array_equal(dims_a, dims_b)
+    one = xyz[:1].copy()
+    assert np.array_equal(grid_dims(one, 0.1, parallel=True)[0], one[0])
