@@ -179,7 +179,7 @@ class BoltsConfig:
     prefilter: bool = True
     bar_linearity_percentile: float = 90.0  # linear points of the processed cloud
     bar_link_m: float = 0.05  # link radius of the pieces (processed cloud)
-    bar_min_length_m: float = 0.03  # piece extent along its line
+    bar_min_length_m: float = 0.015  # piece extent along its line (often only a bar's tip is linear)
     bar_max_length_m: float = 0.45
     bar_max_rms_m: float = 0.015  # RMS distance of the piece's points from its line
     bar_core_m: float = 0.02  # full-resolution core around the piece's segment ...
@@ -187,6 +187,9 @@ class BoltsConfig:
     bar_shell_outer_m: float = 0.06
     bar_min_core_points: int = 15  # both halves; 15, not 8: a third fewer ROIs (model card)
     bar_max_shell_ratio: float = 0.1  # shell points / core points: a bar stands free
+    bar_cap_gap_m: float = 0.02  # end caps: the line beyond each end of the piece, from ...
+    bar_cap_end_m: float = 0.08  # ... this far to this far; a bar's tip has an empty cap
+    bar_max_cap_points: int = 0  # full-resolution points allowed in the emptier cap
 
     def validate(self):
         _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
@@ -210,6 +213,9 @@ class BoltsConfig:
                "bolts.bar_core_m/bar_shell_inner_m/bar_shell_outer_m",
                (self.bar_core_m, self.bar_shell_inner_m, self.bar_shell_outer_m), "0 < core <= inner < outer <= 0.3 m")
         _check(self.bar_max_shell_ratio >= 0, "bolts.bar_max_shell_ratio", self.bar_max_shell_ratio, ">= 0")
+        _check(0 <= self.bar_cap_gap_m < self.bar_cap_end_m <= 0.3, "bolts.bar_cap_gap_m/bar_cap_end_m",
+               (self.bar_cap_gap_m, self.bar_cap_end_m), "0 <= gap < end <= 0.3 m")
+        _check(self.bar_max_cap_points >= 0, "bolts.bar_max_cap_points", self.bar_max_cap_points, ">= 0")
 
 
 @dataclass

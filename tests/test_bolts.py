@@ -157,6 +157,35 @@ def test_prefilter_keeps_a_bar_and_rejects_a_rock_step():
     assert on_step.sum() >= 2 and not pc.keep[on_step].any()
 
 
+def test_prefilter_rejects_a_piece_whose_line_runs_on():
+    """A free-standing wire (a cable span) whose processed points are linear over only
+    15 cm passes the shape, core and shell tests like a bar, but at full resolution its
+    line continues beyond both ends of the piece: the end caps reject it. The bar's head
+    ends free and is kept."""
+    from compute.bolts.prefilter import bar_pieces
+
+    rng = np.random.default_rng(6)
+    g = np.arange(0, 1.2, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    rock = np.stack([x, y, np.full(x.size, 3.0)], 1)
+    wire = _cylinder(rng, np.array([0.75, 0.1, 2.85]), [0, 1.0, 0], 1.0, 0.011, 0.004)  # 15 cm below the roof
+    bar, pn = make_bolt(rng, np.array([0.3, 0.6, 3.0]), [0, 0, 1.0], 0.2)
+    full = np.concatenate([rock, wire, bar, pn])
+    cent, _, lin = processed(full)
+    on_wire = np.abs(cent[:, 2] - 2.85) < 0.03
+    lin = np.where(on_wire & ((cent[:, 1] < 0.5) | (cent[:, 1] > 0.65)), 0.0, lin)  # linear over 15 cm only
+    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    kept = pc.centre[pc.keep]
+    assert len(kept) == 1 and np.linalg.norm(kept[0, :2] - [0.3, 0.6]) < 0.03
+    w = np.flatnonzero((np.abs(pc.centre[:, 2] - 2.85) < 0.03) & (pc.core[:, 0] >= 0))
+    assert len(w) == 1
+    shell_ratio = np.min(pc.shell[w[0]] / np.maximum(pc.core[w[0]], 1))
+    assert pc.core[w[0]].sum() >= 15 and shell_ratio <= 0.1  # bar-like but for its ends
+    assert pc.caps[w[0]].min() > 20 and not pc.keep[w[0]]
+    b = np.flatnonzero(pc.keep)[0]
+    assert pc.caps[b].min() == 0
+
+
 def test_piece_lines_equal_a_plain_loop():
     from compute.bolts.prefilter import piece_lines
 
