@@ -274,6 +274,32 @@ def test_geometry_of_true_bar_points(scene):
         assert abs(g.roof_deviation_deg - dev) < 4.0
 
 
+def test_geometry_of_a_short_bolt_in_a_hollow():
+    """A bolt whose 9 cm of bar stand inside a 12 cm deep hollow (overbreak) of the roof:
+    the rock 0.75 m around lies nearer the drive than the bar, so that side is no guide to
+    the collar; the bar's ends are (plate, nut and rock beyond the inner end), and the rock
+    just outside the plate gives the collar, not the hollow's rim."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.geometry import bolt_geometry
+
+    rng = np.random.default_rng(5)
+    g = np.arange(-0.8, 0.8, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    z = 3.0 + np.where(np.hypot(x, y) < 0.25, 0.12, 0.0) + rng.normal(0, 0.002, x.size)
+    th = rng.uniform(0, 2 * np.pi, 4000)
+    wall = np.c_[0.25 * np.cos(th), 0.25 * np.sin(th), 3.0 + rng.uniform(0, 0.12, 4000)]
+    collar = np.array([0.0, 0.0, 3.12])
+    bar, pn = make_bolt(rng, collar, [0, 0, 1.0], 0.09)
+    cent, _, _ = processed(np.concatenate([np.c_[x, y, z], wall, bar, pn]))
+    gm = bolt_geometry(bar, cent, cKDTree(cent))
+    assert gm is not None
+    assert gm.axis[2] > 0.99  # collar -> into the rock (up)
+    assert abs(gm.exposed_length_m - 0.09) < 0.012
+    assert np.linalg.norm(gm.collar - collar) < 0.015
+    assert gm.roof_deviation_deg < 3.0
+
+
 def test_instances_merge_a_split_bar_and_keep_neighbours_apart():
     from compute.bolts.geometry import instances
 

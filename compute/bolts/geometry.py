@@ -88,10 +88,12 @@ def _plane(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _surface_crossing(c: np.ndarray, d: np.ndarray, rock: np.ndarray, sc: np.ndarray,
-                      sn: np.ndarray) -> np.ndarray:
+                      sn: np.ndarray, t_range: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Where the line c + t d meets the rock surface: a quadratic height field
-    w(u, v) fitted to ``rock`` in the frame of the surface plane (sc, sn), then the
-    crossing found by bisection on t (|t| <= 0.6 m). Falls back to the plane."""
+    w(u, v) fitted to ``rock`` in the frame of the surface plane (sc, sn), every sign change
+    of the gap along |t| <= 0.6 m (5 mm steps) refined by bisection, and the crossing
+    nearest the bar's own extent ``t_range`` (tmin, tmax along d) kept: the quadratic can
+    meet the line a second time out in the drive. Falls back to the plane."""
     u = unit(np.cross(sn, [1.0, 0, 0] if abs(sn[0]) < 0.9 else [0, 1.0, 0]))
     v = np.cross(sn, u)
     q = rock - sc
@@ -100,22 +102,28 @@ def _surface_crossing(c: np.ndarray, d: np.ndarray, rock: np.ndarray, sc: np.nda
     coef = np.linalg.lstsq(A, ww, rcond=None)[0]
 
     def gap(t):
-        p = c + t * d - sc
+        p = c + np.multiply.outer(t, d) - sc
         a, b = p @ u, p @ v
-        return p @ sn - coef @ np.array([1.0, a, b, a * a, a * b, b * b])
+        return p @ sn - (coef[0] + coef[1] * a + coef[2] * b + coef[3] * a * a + coef[4] * a * b + coef[5] * b * b)
 
-    lo, hi = -0.6, 0.6
-    glo, ghi = gap(lo), gap(hi)
-    if glo * ghi > 0:  # no crossing in range: intersect the plane instead
+    ts = np.linspace(-0.6, 0.6, 241)
+    g = gap(ts)
+    roots = []
+    for k in np.flatnonzero(np.sign(g[:-1]) * np.sign(g[1:]) <= 0):
+        lo, hi, glo = ts[k], ts[k + 1], g[k]
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            gm = float(gap(np.array(mid)))
+            if gm * glo > 0:
+                lo, glo = mid, gm
+            else:
+                hi = mid
+        roots.append(0.5 * (lo + hi))
+    if not roots:  # no crossing in range: intersect the plane instead
         return c + d * float(np.dot(sc - c, sn) / np.dot(d, sn))
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        gm = gap(mid)
-        if gm * glo > 0:
-            lo, glo = mid, gm
-        else:
-            hi = mid
-    return c + 0.5 * (lo + hi) * d
+    r = np.asarray(roots)
+    away = np.maximum(np.maximum(t_range[0] - r, r - t_range[1]), 0.0)
+    return c + float(r[np.argmin(away)]) * d
 
 
 def _collinear(pa: np.ndarray, pb: np.ndarray, la, lb, merge_angle_deg: float, merge_offset_m: float) -> bool:
@@ -203,10 +211,14 @@ def instances_reference(pts: np.ndarray, link_m: float, merge_gap_m: float = 0.1
 
 def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
                   ring: tuple[float, float] = (0.1, 0.3), surface_scale: float = 0.75,
-                  exclude_m: float = 0.2, bar_radius: float | None = 0.011) -> BoltGeom | None:
+                  exclude_m: float = 0.2, bar_radius: float | None = 0.011,
+                  cap_m: tuple[float, float] = (0.05, 0.1),
+                  collar_ring: tuple[float, float] = (0.09, 0.16)) -> BoltGeom | None:
     """Geometry of one bolt from its bar points (P, 3) and the rock cloud (N, 3) + tree.
 
     ``bar_radius``: known bar radius for a cylinder fit of the axis (None: PCA only).
+    ``cap_m`` = (radius, length): the rock points within radius of the line and up to
+    length beyond each end of the bar decide which end is the collar (the fuller side).
     None when there is no rock around it to define the surface.
     """
     c, d = fit_line(bar)
@@ -221,14 +233,40 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
         if len(far) < 10:
             return None
     sc, sn = _plane(far)
+    ringpts = rock[(rd >= ring[0]) & (rd <= ring[1])]
     if np.dot(sn, c - sc) < 0:  # surface normal points into the drive, towards the bar
         sn = -sn
     if bar_radius:
         c, d = fit_cylinder(bar, bar_radius, [d, sn], c)
-    if np.dot(d, sn) > 0:  # axis collar -> into rock
-        d = -d
-    ringpts = rock[(rd >= ring[0]) & (rd <= ring[1])]
-    collar = _surface_crossing(c, d, ringpts if len(ringpts) >= 12 else far, sc, sn)
+    # orient the axis collar -> into the rock. The side of the rock's centroid 0.75 m
+    # around is no guide for a short bar on a curved back; the bar's ends are: the plate,
+    # the nut and the rock lie on the line beyond its inner end, nothing beyond its head
+    t = (bar - c) @ d
+    tr, on = (rock - c) @ d, _line_dist(rock, c, d) <= cap_m[0]
+    inner = np.count_nonzero(on & (tr > t.max() + 0.005) & (tr <= t.max() + cap_m[1]))
+    outer = np.count_nonzero(on & (tr < t.min() - 0.005) & (tr >= t.min() - cap_m[1]))
+    if outer > 2 * inner + 2:
+        d, t = -d, -t
+    elif not inner > 2 * outer + 2 and np.dot(d, sn) > 0:  # undecided: the centroid's side
+        d, t = -d, -t
+    if np.dot(d, sn) > 0:
+        sn = -sn
+    surf = ringpts if len(ringpts) >= 12 else far
+    collar = _surface_crossing(c, d, surf, sc, sn, (float(t.max()), float(t.max())))
+    rd = _line_dist(rock, c, d)
+    foot = rock[(rd >= collar_ring[0]) & (rd <= collar_ring[1]) & (np.abs((rock - c) @ d - t.max()) <= 0.3)]
+    if len(foot) >= 12:
+        # the rock just outside the plate, fitted by a plane: the quadratic over the wider
+        # ring bends towards the rim of a hollow the bolt sits in and puts the collar deep
+        fc, fn = _plane(foot)
+        if abs(np.dot(d, fn)) > 0.2:
+            collar = c + d * float(np.dot(fc - c, fn) / np.dot(d, fn))
+    if (collar - c) @ d < t.max() - 0.02:
+        # no crossing behind the bar's inner end (bar points would lie inside the rock):
+        # the plane through the ring instead, else the bar's inner end itself
+        pc_, pn = _plane(surf)
+        tp = float(np.dot(pc_ - c, pn) / np.dot(d, pn)) if abs(np.dot(d, pn)) > 1e-6 else -np.inf
+        collar = c + d * (tp if tp >= t.max() - 0.02 else float(t.max()))
     proj = (bar - collar) @ (-d)
     exposed = float(max(proj.max(), 0.0))
     head = collar - d * exposed
