@@ -186,6 +186,26 @@ def test_prefilter_rejects_a_piece_whose_line_runs_on():
     assert pc.caps[b].min() == 0
 
 
+def test_shell_counts_grid_equals_the_kd_tree_counts():
+    """The numba cell-grid counts of core, shell and end caps equal the plain KD-tree
+    ``shell_counts`` for segments of every length and direction among dense random points."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.prefilter import shell_counts, shell_counts_grid
+
+    rng = np.random.default_rng(8)
+    full = rng.uniform(0, 1.5, (60000, 3))
+    full[:20000, 2] = 0.7 + rng.normal(0, 0.01, 20000)  # a surface through the box
+    centre = np.vstack([rng.uniform(0.1, 1.4, (200, 3)), [[-0.3, 0.5, 0.5]]])  # one beyond the points
+    axis = rng.normal(size=(201, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    length = rng.uniform(0.0, 0.45, 201)
+    ref = shell_counts(cKDTree(full), full, centre, axis, length, 0.02, (0.03, 0.06), (0.02, 0.08))
+    got = shell_counts_grid(full, centre, axis, length, 0.02, (0.03, 0.06), (0.02, 0.08))
+    for a, b in zip(ref, got):
+        assert a.sum() > 300 and np.array_equal(a, b)
+
+
 def test_piece_lines_equal_a_plain_loop():
     from compute.bolts.prefilter import piece_lines
 
@@ -499,6 +519,33 @@ def test_network_no_bolt_roof_gives_zero_bolts():
     xyz = make_roof(rng)
     cent, curv, lin = processed(xyz)
     assert detect(cent, curv, xyz, BoltsConfig(method="dgcnn"), linearity=lin).bolts == []
+
+
+def test_processed_labels_and_rock_subset_equal_the_whole_cloud(net_roof, scene):
+    """The bolt stage's two shortcuts give what the whole processed cloud gives: labels
+    queried only near bolt points equal ``processed_labels_reference``, and each bolt's
+    geometry from ``rock_near``'s subset tree equals that from a tree over every point."""
+    from dataclasses import asdict
+
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.geometry import bolt_geometry
+    from compute.bolts.stage import processed_labels, processed_labels_reference, rock_near
+
+    det, gt = net_roof
+    cent = scene[3]
+    assert len(det.bolts) >= 2
+    lab = processed_labels(cent, det, 0.02)
+    assert (lab >= 0).sum() > 20
+    assert np.array_equal(lab, processed_labels_reference(cent, det, 0.02))
+    bars = [det.rois.pool_xyz[det.pool_bolt_id == i] for i in range(len(det.bolts))]
+    sub, tree = rock_near(cent, bars, 0.75)
+    assert len(sub) < len(cent)
+    whole = cKDTree(cent)
+    for b in bars:
+        a, w = asdict(bolt_geometry(b, sub, tree)), asdict(bolt_geometry(b, cent, whole))
+        for k in a:
+            assert np.array_equal(a[k], w[k]), k
 
 
 def test_network_adds_no_false_bolts(net_roof):

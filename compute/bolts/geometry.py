@@ -222,7 +222,7 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
     None when there is no rock around it to define the surface.
     """
     c, d = fit_line(bar)
-    near = rock_tree.query_ball_point(c, surface_scale)
+    near = np.sort(rock_tree.query_ball_point(c, surface_scale))  # sorted: same fit from any tree over these points
     if len(near) < 10:
         return None
     rock = rock_xyz[near]

@@ -104,11 +104,40 @@ def shell_counts(full_tree: cKDTree, full_xyz: np.ndarray, centre: np.ndarray, a
     return (core, shell) if cap_m is None else (core, shell, caps)
 
 
+def shell_counts_grid(full_xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray, length: np.ndarray,
+                      core_m: float, shell_m: tuple[float, float], cap_m: tuple[float, float],
+                      cell: float = 0.05):
+    """``shell_counts`` with end caps, same counts, without a KD-tree: the full-resolution
+    points in grid cells near any segment (``roi._near_cells_mask``) are bucketed in cells
+    of ``cell`` m (``neighbours.sorted_cells``) and one numba pass per segment visits the
+    cells within its reach (``kernel.segment_counts``) -> (core, shell, caps) (P, 2)."""
+    from compute.bolts.kernel import segment_counts
+    from compute.bolts.roi import _near_cells_mask
+    from compute.neighbours import grid_dims, sorted_cells
+
+    P = len(centre)
+    core, shell, caps = (np.zeros((P, 2), np.int64) for _ in range(3))
+    if P == 0 or len(full_xyz) == 0:
+        return core, shell, caps
+    reach = length / 2 + max(shell_m[1], cap_m[1])
+    pts = np.ascontiguousarray(full_xyz[_near_cells_mask(full_xyz, centre, reach, cell=cell)], dtype=np.float64)
+    if len(pts) == 0:
+        return core, shell, caps
+    lo, dims = grid_dims(pts, cell)
+    g = sorted_cells(pts, cell, lo, dims)
+    segment_counts(np.ascontiguousarray(pts[g.order]), g.keys, g.start, g.end, g.lo, g.cell, g.dims,
+                   np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(axis, dtype=np.float64),
+                   np.ascontiguousarray(length, dtype=np.float64), float(core_m), float(shell_m[0]),
+                   float(shell_m[1]), float(cap_m[0]), float(cap_m[1]), core, shell, caps)
+    return core, shell, caps
+
+
 def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg,
                full_tree: cKDTree | None = None) -> Pieces:
     """Candidate bar pieces of the processed cloud xyz (N, 3) with linearity (N,), tested
     against the full-resolution cloud full_xyz (M, 3). ``cfg``: BoltsConfig (fields
-    ``bar_*``, ``min_component_points``)."""
+    ``bar_*``, ``min_component_points``). With ``full_tree`` (a KD-tree of full_xyz) the
+    counts come from the plain ``shell_counts``, else from ``shell_counts_grid``."""
     e = np.zeros(0)
     if len(xyz) == 0 or len(full_xyz) == 0:
         z = np.zeros((0, 3))
@@ -126,18 +155,13 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
     cap_m = (cfg.bar_cap_gap_m, cfg.bar_cap_end_m)
     todo = np.flatnonzero(shape_ok)
     if len(todo):
+        shell_m = (cfg.bar_shell_inner_m, cfg.bar_shell_outer_m)
         if full_tree is None:
-            from compute.bolts.roi import _near_cells_mask
-
-            reach = length[todo] / 2 + max(cfg.bar_shell_outer_m, cap_m[1])
-            sub = np.flatnonzero(_near_cells_mask(full_xyz, centre[todo], reach, cell=0.05))
-            pts = full_xyz[sub]
-            full_tree = cKDTree(pts)
-        else:
-            pts = full_xyz
-        core[todo], shell[todo], caps[todo] = shell_counts(
-            full_tree, pts, centre[todo], axis[todo], length[todo], cfg.bar_core_m,
-            (cfg.bar_shell_inner_m, cfg.bar_shell_outer_m), cap_m)
+            core[todo], shell[todo], caps[todo] = shell_counts_grid(
+                full_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
+        else:  # the plain path, over a KD-tree of full_xyz
+            core[todo], shell[todo], caps[todo] = shell_counts(
+                full_tree, full_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
     # the freer half decides: shell / core there
     ratio = np.min(shell / np.maximum(core, 1), axis=1)
     keep = shape_ok & (core.sum(1) >= cfg.bar_min_core_points) & (ratio <= cfg.bar_max_shell_ratio)

@@ -31,16 +31,25 @@ class RoiSet:
         return np.concatenate([xyz, self.pool_feat[sel]], axis=1).T.astype(np.float32)
 
 
-def _cell_grid(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None):
-    """(lo (3,), cell, pad, dims (3,), wanted cell keys (sorted)) for ``_near_cells_mask``."""
+def _grid_frame(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None):
+    """(lo (3,), cell, pad, dims (3,), centre cells (C, 3) int64 incl. pad, block
+    half-widths (C,) int64) for ``_near_cells_mask``."""
     reach = np.broadcast_to(np.asarray(reach, dtype=np.float64), (len(centres),))
     cell = float(cell or reach.max())
     blk = np.maximum(np.ceil(reach / cell - 1e-9), 1).astype(np.int64)
     pad = int(blk.max())
-    lo = np.minimum(xyz.min(0), centres.min(0))  # centres may lie outside the points' box
-    dims = np.floor((np.maximum(xyz.max(0), centres.max(0)) - lo) / cell).astype(np.int64) + 2 * pad + 1
+    from compute.bolts.kernel import bounds
 
+    xlo, xhi = bounds(np.ascontiguousarray(xyz, dtype=np.float64))
+    lo = np.minimum(xlo, centres.min(0))  # centres may lie outside the points' box
+    dims = np.floor((np.maximum(xhi, centres.max(0)) - lo) / cell).astype(np.int64) + 2 * pad + 1
     cc = np.floor((centres - lo) / cell).astype(np.int64) + pad
+    return lo, cell, pad, dims, cc, blk
+
+
+def _cell_grid(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None):
+    """(lo (3,), cell, pad, dims (3,), wanted cell keys (sorted)) for the reference."""
+    lo, cell, pad, dims, cc, blk = _grid_frame(xyz, centres, reach, cell)
     keys = []
     for b in np.unique(blk):
         off = np.stack(np.meshgrid(*[np.arange(-b, b + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
@@ -64,17 +73,18 @@ def _near_cells_mask(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | 
     """Mask (M,) of points of xyz (M, 3) in grid cells (size ``cell``, default the largest
     reach) that may hold a point within ``reach`` (scalar or (C,) per centre) of a centre:
     each centre's block of ceil(reach / cell) cells either side. A superset, never a miss.
-    One numba pass over a dense cell table (``compute.bolts.kernel``) when the table fits
-    300 MB, else ``near_cells_mask_reference``."""
+    Two numba passes (``compute.bolts.kernel``: mark each centre's block in a dense cell
+    table, then look every point up) when the table fits 300 MB, else
+    ``near_cells_mask_reference``."""
     if len(centres) == 0 or len(xyz) == 0:
         return np.zeros(len(xyz), bool)
-    lo, cell, pad, dims, need = _cell_grid(xyz, centres, reach, cell)
+    lo, cell, pad, dims, cc, blk = _grid_frame(xyz, centres, reach, cell)
     if int(np.prod(dims)) > 300_000_000:
         return near_cells_mask_reference(xyz, centres, reach, cell)
-    from compute.bolts.kernel import cells_in_table
+    from compute.bolts.kernel import cells_in_table, mark_blocks
 
     table = np.zeros(int(np.prod(dims)), bool)
-    table[need] = True
+    mark_blocks(cc, blk, dims, table)
     return cells_in_table(np.ascontiguousarray(xyz, dtype=np.float64), lo, cell, pad, dims, table)
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from compute.bolts.candidates import candidate_components, roi_centres
+from compute.bolts.candidates import candidate_components, label_groups, roi_centres
 from compute.bolts.geometry import BoltGeom, bolt_geometry, instances
 from compute.bolts.roi import RoiSet, cut_rois
 
@@ -92,12 +92,10 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
-        tree = cKDTree(xyz)
-        for i in range(lab.max() + 1):
-            members = bidx[lab == i]
-            if len(members) < cfg.min_bolt_points:
-                continue
-            g = bolt_geometry(rois.pool_xyz[members], xyz, tree, surface_scale=cfg.roof_normal_scale_m)
+        groups = [bidx[g] for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
+        rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m in groups], cfg.roof_normal_scale_m)
+        for members in groups:
+            g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
             if g is None or not _valid(g, cfg):
                 continue
             pool_id[members] = len(bolts)
@@ -107,14 +105,49 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     return Detection(bolts, scores, pool_id, prob, rois, cidx, tm)
 
 
-def processed_labels(xyz: np.ndarray, det: Detection, reach_m: float) -> np.ndarray:
-    """Carry pool instance ids to the processed cloud: a processed point within ``reach_m``
-    of a bolt pool point takes the id of its nearest pool point -> (N,) int32, -1 none."""
+def rock_near(xyz: np.ndarray, bars: list[np.ndarray], scale: float) -> tuple[np.ndarray, cKDTree]:
+    """The processed points (N, 3) that ``bolt_geometry`` can reach from any of the bars
+    (each (P, 3): its line centre lies among its points, so within the bar's own radius of
+    its centroid, plus ``scale``) and a KD-tree over them -> (points (K, 3) in their order
+    in xyz, tree). Same geometry as with the whole cloud (it sorts its neighbours), without
+    a tree over millions of points."""
+    from compute.bolts.roi import _near_cells_mask
+
+    if not bars:
+        sub = xyz[:0]
+        return sub, cKDTree(sub.reshape(0, 3))
+    cen = np.array([b.mean(0) for b in bars])
+    reach = np.array([np.linalg.norm(b - c, axis=1).max() for b, c in zip(bars, cen)]) + scale + 1e-6
+    sub = xyz[_near_cells_mask(xyz, cen, reach, cell=0.1)]
+    return sub, cKDTree(sub)
+
+
+def processed_labels_reference(xyz: np.ndarray, det: Detection, reach_m: float) -> np.ndarray:
+    """Plain ``processed_labels``: every processed point queried against the bolt points."""
     out = np.full(len(xyz), -1, dtype=np.int32)
     if not det.bolts:
         return out
     d, _ = cKDTree(det.rois.pool_xyz[det.pool_bolt_id >= 0]).query(xyz, k=1, distance_upper_bound=reach_m)
     cand = np.flatnonzero(np.isfinite(d))
+    _, j = cKDTree(det.rois.pool_xyz).query(xyz[cand], k=1)
+    out[cand] = det.pool_bolt_id[j]
+    return out
+
+
+def processed_labels(xyz: np.ndarray, det: Detection, reach_m: float) -> np.ndarray:
+    """Carry pool instance ids to the processed cloud: a processed point within ``reach_m``
+    of a bolt pool point takes the id of its nearest pool point -> (N,) int32, -1 none.
+    Only the processed points in grid cells near a bolt point are queried (same result as
+    ``processed_labels_reference``)."""
+    from compute.bolts.roi import _near_cells_mask
+
+    out = np.full(len(xyz), -1, dtype=np.int32)
+    if not det.bolts:
+        return out
+    bolt_pts = det.rois.pool_xyz[det.pool_bolt_id >= 0]
+    near = np.flatnonzero(_near_cells_mask(xyz, bolt_pts, reach_m, cell=0.05))
+    d, _ = cKDTree(bolt_pts).query(xyz[near], k=1, distance_upper_bound=reach_m)
+    cand = near[np.isfinite(d)]
     _, j = cKDTree(det.rois.pool_xyz).query(xyz[cand], k=1)
     out[cand] = det.pool_bolt_id[j]
     return out
