@@ -173,7 +173,8 @@ class PlaneFit:
 def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares plane of points (M, 3) -> (centroid, upward unit normal, rms residual m)."""
     c = p.mean(axis=0)
-    w, v = np.linalg.eigh(np.cov((p - c).T, bias=True))
+    d = p - c
+    w, v = np.linalg.eigh(d.T @ d / len(p))  # the biased covariance (np.cov is ~2x slower)
     return c, ori.upward(v[:, 0]), float(np.sqrt(max(w[0], 0.0)))
 
 
