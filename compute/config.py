@@ -173,6 +173,7 @@ class BoltsConfig:
     min_exposed_m: float = 0.02  # shorter protrusions are rejected
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
+    head_cap_max_points: int = 2  # processed points on the line 1-10 cm past the head (a bar ends free; chosen on validation seeds)
     label_reach_m: float = 0.02  # processed point -> nearest ROI point label within this
     # bar-piece prefilter (compute/bolts/prefilter.py): one ROI per short, straight, isolated
     # piece of linear points instead of ROIs covering every curvature component
@@ -204,6 +205,7 @@ class BoltsConfig:
         _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
                self.roi_feature_radius_m, "0.005..0.2 m")
         _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
+        _check(self.head_cap_max_points >= 0, "bolts.head_cap_max_points", self.head_cap_max_points, ">= 0")
         _check(50 <= self.bar_linearity_percentile < 100, "bolts.bar_linearity_percentile",
                self.bar_linearity_percentile, "50..100")
         _check(0 < self.bar_min_length_m < self.bar_max_length_m <= 2 * self.roi_radius_m + 0.2,

@@ -320,6 +320,28 @@ def test_geometry_of_a_short_bolt_in_a_hollow():
     assert gm.roof_deviation_deg < 3.0
 
 
+def test_head_cap_is_empty_beyond_a_bar_and_full_beyond_a_rib():
+    """Past a bolt's head the line is empty; where the labelled piece is only the root of
+    something that goes on (a rock rib, a hanger's bend) the cloud continues on the line."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.geometry import bolt_geometry, head_cap_points
+
+    rng = np.random.default_rng(12)
+    roof = make_roof(rng, size=1.0)
+    collar = np.array([0.5, 0.5, surface_z(0.5, 0.5)])
+    bar, pn = make_bolt(rng, collar, [0, 0, 1.0], 0.15)
+    cent, _, _ = processed(np.concatenate([roof, bar, pn]))
+    tree = cKDTree(cent)
+    g = bolt_geometry(bar, cent, tree)
+    assert g is not None and abs(g.exposed_length_m - 0.15) < 0.012
+    assert head_cap_points(g, cent, tree) == 0
+    rib = _cylinder(rng, collar - [0, 0, 0.15], [0, 0, -1.0], 0.15, 0.011, 0.004)  # goes on 15 cm
+    cent2, _, _ = processed(np.concatenate([roof, bar, pn, rib]))
+    tree2 = cKDTree(cent2)
+    assert head_cap_points(g, cent2, tree2) > 2
+
+
 def test_instances_merge_a_split_bar_and_keep_neighbours_apart():
     from compute.bolts.geometry import instances
 

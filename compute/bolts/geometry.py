@@ -275,3 +275,17 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
         roof_deviation_deg=float(axial_angle_deg(d, sn)), surface_normal=unit(sn),
         point_count=len(bar), radial_rms_m=float(np.sqrt(np.mean(_line_dist(bar, c, d) ** 2))),
     )
+
+
+def head_cap_points(g: BoltGeom, rock_xyz: np.ndarray, rock_tree: cKDTree, radius: float = 0.05,
+                    span: tuple[float, float] = (0.01, 0.1)) -> int:
+    """Rock-cloud points on the bolt's line beyond its head: within ``radius`` of the axis,
+    span[0] < distance past the head <= span[1] (m). A bar ends free at its head; a
+    protruding rock rib or a hanger's bend goes on."""
+    near = rock_tree.query_ball_point(g.head, float(np.hypot(span[1], radius)))
+    if not near:
+        return 0
+    q = rock_xyz[near]
+    t = (q - g.head) @ (-g.axis)
+    return int(np.count_nonzero((_line_dist(q, g.head, g.axis) <= radius) & (t > span[0]) & (t <= span[1])))
+

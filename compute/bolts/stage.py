@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from compute.bolts.candidates import candidate_components, label_groups, roi_centres
-from compute.bolts.geometry import BoltGeom, bolt_geometry, instances
+from compute.bolts.geometry import BoltGeom, bolt_geometry, head_cap_points, instances
 from compute.bolts.roi import RoiSet, cut_rois
 
 
@@ -96,7 +96,7 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
         rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m in groups], cfg.roof_normal_scale_m)
         for members in groups:
             g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
-            if g is None or not _valid(g, cfg):
+            if g is None or not _valid(g, cfg) or head_cap_points(g, rock, tree) > cfg.head_cap_max_points:
                 continue
             pool_id[members] = len(bolts)
             bolts.append(g)
