@@ -196,9 +196,12 @@ def bow(uv: np.ndarray, h: np.ndarray) -> float:
 
 
 def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = ori.unit(np.cross(n, a))
-    return e1, np.cross(n, e1)
+    """Two unit vectors (3,) spanning the plane of unit normal n (3,): e1 = n x a / |n x a|
+    (a = x, or y for normals near x), e2 = n x e1. Written out: np.cross costs ~60 us."""
+    x, y, z = float(n[0]), float(n[1]), float(n[2])
+    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
+    e1 /= np.sqrt(e1 @ e1)
+    return e1, np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])
 
 
 def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
@@ -305,17 +308,18 @@ def _merge_coplanar(p: np.ndarray, fits: list[PlaneFit], angle_deg: float, dist_
 
     lo = np.array([p[f.idx].min(axis=0) for f in fits])
     hi = np.array([p[f.idx].max(axis=0) for f in fits])
+    nrm = np.array([f.normal for f in fits])
+    cen = np.array([f.centroid for f in fits])
+    # the cheap tests for all pairs at once (k ~ 800 fits per set): boxes within gap_m,
+    # normals within angle_deg, each centroid within dist_m of the other's plane
+    near = ~((lo[None, :, :] > hi[:, None, :] + gap_m).any(-1) | (lo[:, None, :] > hi[None, :, :] + gap_m).any(-1))
+    near &= ori.axial_angle_deg(nrm[:, None, :], nrm[None, :, :]) <= angle_deg
+    off = np.abs(np.einsum("ijk,ik->ij", cen[None, :, :] - cen[:, None, :], nrm))  # (i, j): j's centroid off i's plane
+    near &= (off <= dist_m) & (off.T <= dist_m)
     trees: dict[int, object] = {}
     for i in range(k):
-        for j in range(i + 1, k):
-            if np.any(lo[j] > hi[i] + gap_m) or np.any(lo[i] > hi[j] + gap_m):
-                continue
+        for j in np.flatnonzero(near[i, i + 1:]) + i + 1:
             fi, fj = fits[i], fits[j]
-            if ori.axial_angle_deg(fi.normal, fj.normal) > angle_deg:
-                continue
-            if abs((fj.centroid - fi.centroid) @ fi.normal) > dist_m or \
-                    abs((fi.centroid - fj.centroid) @ fj.normal) > dist_m:
-                continue
             if i not in trees:
                 trees[i] = cKDTree(p[fi.idx])
             d, _ = trees[i].query(p[fj.idx], k=1, distance_upper_bound=gap_m)
