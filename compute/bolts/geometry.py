@@ -1,10 +1,13 @@
 """Per-bolt geometry from labelled bar points: instances, axis, collar, head, metrics.
 
 All inputs and outputs in the local frame, metres. The bar points (plate and nut are
-not labelled bolt by the segmenter) give the axis by PCA; the surrounding rock (the
-processed cloud, bolt neighbourhood excluded) gives the excavation surface: a plane
-fitted at ``ring`` distance from the axis gives the collar, a plane at
-``surface_scale`` the excavation normal for the roof deviation.
+not labelled bolt by the segmenter) give the axis (PCA, then a cylinder of the bar's
+radius); the end of the bar with plate, nut and rock on its line beyond it is the collar
+end; the surrounding rock (the processed cloud) gives the surface: a plane through the rock
+just outside the plate (``collar_ring`` from the axis) gives the collar (a height field
+over the wider ``ring`` where that rock is missing), a plane at ``surface_scale`` the
+excavation normal for the roof deviation. ``head_cap_points`` counts the cloud on the line
+past the head (a bar ends free there).
 """
 from __future__ import annotations
 
