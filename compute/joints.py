@@ -408,7 +408,7 @@ def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: in
         # score the hypotheses on at most eval_points of the rest (scaled counts)
         ev = rng.choice(len(rest), eval_points, replace=False) if len(rest) > eval_points else slice(None)
         pe, ne = pr[ev], nr[ev]
-        d = np.abs(np.einsum("hk,mk->hm", nr[h], pe) - np.einsum("hk,hk->h", nr[h], pr[h])[:, None])
+        d = np.abs(nr[h] @ pe.T - np.einsum("hk,hk->h", nr[h], pr[h])[:, None])
         ok = (d <= inlier_m) & (np.abs(nr[h] @ ne.T) >= cos_a)
         best = h[int(np.argmax(ok.sum(axis=1)))]
         c, n = pr[best], nr[best]
