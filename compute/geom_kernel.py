@@ -247,6 +247,19 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
 
 
 @nb.njit(parallel=True, cache=True)
+def nearest_axial(n, means, cos_min, out):
+    """Per unit vector n[i] (N, 3): index of the mean (K, 3) with the largest |n . m|
+    (the first on ties), or -1 when that is below cos_min -> out (N,) int32."""
+    for i in nb.prange(len(n)):
+        best, bc = -1, -1.0
+        for k in range(len(means)):
+            c = abs(n[i, 0] * means[k, 0] + n[i, 1] * means[k, 1] + n[i, 2] * means[k, 2])
+            if c > bc:
+                best, bc = k, c
+        out[i] = best if bc >= cos_min else -1
+
+
+@nb.njit(parallel=True, cache=True)
 def bounds(xyz, chunks):
     """Per-axis minimum and maximum (3,) each of xyz (N, 3), N > 0; ``chunks`` pieces."""
     n = len(xyz)

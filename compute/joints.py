@@ -52,9 +52,25 @@ def scaled_cluster_params(n_points: int, cfg) -> tuple[int, int]:
 
 
 def _assign(n: np.ndarray, means: np.ndarray, max_angle_deg: float) -> np.ndarray:
-    """Label of the axially nearest mean within ``max_angle_deg``, else -1. n (N,3), means (K,3)."""
+    """Label of the axially nearest mean within ``max_angle_deg``, else -1. n (N,3), means (K,3).
+
+    From 100 k vectors on, a parallel numba kernel (``geom_kernel.nearest_axial``; the
+    plane passes run it on ~2 M flat points in the main process while the workers wait);
+    ``_assign_reference`` is the numpy version it is tested against."""
     if len(means) == 0:
         return np.full(len(n), -1, dtype=np.int32)
+    if len(n) < 100_000:
+        return _assign_reference(n, means, max_angle_deg)
+    from compute.geom_kernel import nearest_axial
+
+    out = np.empty(len(n), dtype=np.int32)
+    nearest_axial(np.ascontiguousarray(n, dtype=np.float64), np.ascontiguousarray(means, dtype=np.float64),
+                  float(np.cos(np.radians(max_angle_deg))), out)
+    return out
+
+
+def _assign_reference(n: np.ndarray, means: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """``_assign`` in numpy: (N, K) |n . m| table, argmax, cut at ``max_angle_deg``."""
     c = np.abs(n @ means.T)
     lab = np.argmax(c, axis=1).astype(np.int32)
     lab[c[np.arange(len(n)), lab] < np.cos(np.radians(max_angle_deg))] = -1

@@ -355,3 +355,16 @@ def _alive(pid: str) -> bool:
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_assign_kernel_equals_reference():
+    """The parallel nearest-mean kernel gives the numpy labels, -1 beyond the angle included."""
+    from compute.joints import _assign, _assign_reference
+
+    rng = np.random.default_rng(12)
+    n = ori.unit(rng.normal(size=(150_000, 3)))
+    means = np.array([ori.dip_dd_to_normal(d, a) for d, a in PAPER])
+    for angle in (10.0, 25.0, 90.0):
+        fast, ref = _assign(n, means, angle), _assign_reference(n, means, angle)
+        assert fast.dtype == ref.dtype == np.int32 and np.array_equal(fast, ref)
+        assert (ref == -1).any() == (angle < 90)
