@@ -484,6 +484,36 @@ def test_training_stages_carry_their_own_seeds():
     st2 = stages_of(new)
     assert [s["train_seeds"][-1] for s in st2] == [1007, 1007, 1019]
     assert [s["prefilter"] for s in st2] == [False, False, True]
+    # hard-negative mining is recorded per run: earlier runs mined nothing
+    hard = {**new, "stages": st2, "hard_neg_ratio": 1.0, "hard_min_points": 5}
+    st3 = stages_of(hard)
+    assert [s["hard_neg_ratio"] for s in st3] == [0.0, 0.0, 0.0, 1.0]
+    assert [s["hard_pos_ratio"] for s in st3] == [0.0] * 4
+    assert st3[-1]["hard_min_points"] == 5
+
+
+def test_hard_negative_mining_counts_the_samples_labelled_bar():
+    """mine_hard counts, per ROI, the samples that the model puts above the threshold."""
+    import torch
+
+    from compute.bolts.train import mine_hard
+
+    rng = np.random.default_rng(0)
+    n, rois = 64, 3
+    d = {"pool_xyz": rng.normal(0, 0.05, (rois * n, 3)).astype(np.float32),
+         "pool_feat": rng.random((rois * n, 3)).astype(np.float32), "centres": np.zeros((rois, 3), np.float32),
+         "pool_class": np.zeros(rois * n, np.int8), "members": np.arange(rois * n, dtype=np.int32),
+         "lens": np.full(rois, n)}
+    d["starts"] = np.concatenate([[0], np.cumsum(d["lens"])])
+
+    class Fixed(torch.nn.Module):  # logit > 0 exactly where the sample's x > 0
+        def forward(self, x):
+            return x[:, 0] * 100
+
+    cnt = mine_hard(Fixed(), [d], [(0, 0), (0, 2)], n, 0.001, 0.15)
+    assert cnt.shape == (2,)
+    for k, r in enumerate((0, 2)):  # every point is sampled (voxel far below the spacing)
+        assert cnt[k] == int((d["pool_xyz"][r * n:(r + 1) * n, 0] > 0).sum())
 
 
 def _rot_x90(p):

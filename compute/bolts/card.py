@@ -31,6 +31,10 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
              f"--val-seeds {','.join(map(str, st['val_seeds']))} --epochs {st['epochs']} --lr {st['lr']}")
         if st.get("neg_ratio") is not None:
             c += f" --neg-ratio {st['neg_ratio']}"
+        if st.get("hard_neg_ratio"):
+            c += f" --hard-neg-ratio {st['hard_neg_ratio']} --hard-min-points {st['hard_min_points']}"
+        if st.get("hard_pos_ratio"):
+            c += f" --hard-pos-ratio {st['hard_pos_ratio']} --hard-pos-recall {st['hard_pos_recall']}"
         c += " --init <previous weights>" if k else ""
         return c + ("" if st["prefilter"] else "   # curvature ROIs (before the prefilter)")
 
@@ -63,6 +67,16 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     else:
         val_desc = ("every bolt ROI of the validation seeds plus a fixed draw of 3 bolt-free ROIs per bolt ROI "
                     "(so validation precision here is optimistic; the held-out scan scores below count every ROI)")
+    hard_desc = ""
+    if meta.get("hard_neg_ratio"):
+        hard_desc = (f" Hard-negative mining (last run): the --init weights put >= {meta['hard_min_points']} of "
+                     f"the {meta['n_points']} samples above the threshold in {meta.get('hard_rois', 0):,} of the "
+                     f"{meta.get('mined_rois', 0):,} bolt-free ROIs (rock protrusions and edges, distractors); each "
+                     f"epoch adds a draw of {meta.get('hard_per_epoch', 0):,} of them.")
+    if meta.get("hard_pos_ratio"):
+        hard_desc += (f" Hard positives: {meta.get('hard_pos_rois', 0):,} bolt ROIs in which the --init weights "
+                      f"find less than {meta['hard_pos_recall']} of the bar samples; {meta.get('hard_pos_per_epoch', 0):,} "
+                      f"of them per epoch on top.")
     text = f"""# Bolt segmenter: a small DGCNN
 
 Per-point bolt-bar / other segmentation of the regions of interest (ROIs) that the
@@ -93,7 +107,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
   (>= 5 bar points) and {meta['train_free_rois']:,} none; each epoch uses every bolt ROI and a fresh
-  random draw of bolt-free ones. {meta['val_rois']:,} validation ROIs: {val_desc}.
+  random draw of bolt-free ones.{hard_desc} {meta['val_rois']:,} validation ROIs: {val_desc}.
 - Augmentation: a random 3-D rotation per sample (bolts stand in roofs and walls at any
   angle), 4 mm jitter.
 - Candidate recall on these scans (bolts with >= 20 raw bar points whose bar lies >= 90 %

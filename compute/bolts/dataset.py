@@ -82,7 +82,8 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
 
     from compute.model import GTBolt
 
-    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v1.npz"
+    # v2: scans of the simulator whose step walls give no returns (4612c34); v1 files are stale
+    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v2.npz"
     if f is not None and f.is_file() and sim is None:
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files if k != "gt_json"}

@@ -41,9 +41,20 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--card", default=str(DOCS / "bolt-dgcnn.md"), help="model card to write ('' = none)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--init", default=None, help="start from these weights (continue a run) instead of at random")
+    p.add_argument("--hard-neg-ratio", type=float, default=0.0,
+                   help="hard bolt-free ROIs per bolt ROI per epoch, on top of --neg-ratio: ROIs that the "
+                        "--init weights label as bar (hard-negative mining; 0: off)")
+    p.add_argument("--hard-min-points", type=int, default=5,
+                   help="a bolt-free ROI is hard when the --init weights put at least this many of its "
+                        "sampled points above the threshold")
+    p.add_argument("--hard-pos-ratio", type=float, default=0.0,
+                   help="hard bolt ROIs per bolt ROI per epoch: ROIs in which the --init weights label less "
+                        "than --hard-pos-recall of the bar samples as bar (0: off)")
+    p.add_argument("--hard-pos-recall", type=float, default=0.8)
 
 
 STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio")
+HARD_KEYS = ("hard_neg_ratio", "hard_min_points", "hard_pos_ratio", "hard_pos_recall")  # a stage recorded without them mined nothing
 
 
 def stages_of(pm: dict) -> list[dict]:
@@ -53,10 +64,12 @@ def stages_of(pm: dict) -> list[dict]:
     the weights file that carried it (``prefilter`` False: it predates the prefilter)."""
     own = {k: pm.get(k) for k in STAGE_KEYS}
     own["prefilter"] = bool(pm.get("prefilter", False))
+    no_hard = {"hard_neg_ratio": 0.0, "hard_min_points": None, "hard_pos_ratio": 0.0, "hard_pos_recall": None}
     out = []
     for st in list(pm.get("stages") or []):
-        out.append({**own, **st})
-    out.append({"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", []), **own})
+        out.append({**own, **no_hard, **st})
+    out.append({"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", []), **own,
+                **no_hard, **{k: pm[k] for k in HARD_KEYS if k in pm}})
     return out
 
 
@@ -82,7 +95,7 @@ def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
     """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
     import numpy as np
 
-    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v4.npz"
+    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v5.npz"  # v5: cut from prepared_v2 scans
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files}
@@ -189,11 +202,45 @@ def point_metrics(model, data: list[dict], bcfg, n: int, voxel: float) -> dict:
     return {"iou": inter / max(union, 1), "precision": inter / max(pred_n, 1), "recall": inter / max(true_n, 1)}
 
 
+# ---- hard-negative mining ------------------------------------------------------------------
+def mine_hard(model, data: list[dict], items: list[tuple[int, int]], n: int, voxel: float, radius: float,
+              threshold: float = 0.5, batch: int = 64, seed: int = 3, bar_recall: bool = False):
+    """Per ROI ``(seed index, ROI index)`` of ``items``: how many of its ``n`` evenly spread
+    samples the model puts above ``threshold`` (one fixed draw, no augmentation) -> (len(items),);
+    with ``bar_recall`` the share of its bar samples above ``threshold`` instead (float)."""
+    import numpy as np
+    import torch
+
+    rng = np.random.default_rng(seed)
+    out = np.zeros(len(items), dtype=np.float64 if bar_recall else np.int64)
+    model.eval()
+    with torch.inference_mode():
+        for b in range(0, len(items), batch):
+            part = items[b:b + batch]
+            xy = [_samples(data[i], radius, n, voxel, rng, [r]) for i, r in part]
+            x, y = np.concatenate([a for a, _ in xy]), np.concatenate([c for _, c in xy])
+            p = torch.sigmoid(model(torch.from_numpy(x))).numpy() > threshold
+            if bar_recall:
+                out[b:b + len(part)] = (p & (y > 0.5)).sum(1) / np.maximum((y > 0.5).sum(1), 1)
+            else:
+                out[b:b + len(part)] = p.sum(1)
+    return out
+
+
 # ---- training ----------------------------------------------------------------------------
 def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: int, batch: int, lr: float,
-          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None, init=None):
+          neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None, init=None,
+          hard_neg_ratio: float = 0.0, hard_min_points: int = 5, stats: dict | None = None,
+          hard_pos_ratio: float = 0.0, hard_pos_recall: float = 0.8):
     """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight).
-    ``on_epoch(model, hist, pos_weight)`` runs after every epoch (checkpoints)."""
+    ``on_epoch(model, hist, pos_weight)`` runs after every epoch (checkpoints).
+
+    With ``hard_neg_ratio`` > 0 (needs ``init``) the bolt-free ROIs that the initial weights
+    label as bar (>= ``hard_min_points`` samples above 0.5: rock protrusions, edges,
+    distractors) are mined once before the first epoch, and every epoch adds a draw of
+    ``hard_neg_ratio`` x (bolt ROIs) of them to the usual random draw; ``stats`` (a dict)
+    receives the mining counts. ``hard_pos_ratio`` likewise adds bolt ROIs in which the
+    initial weights find less than ``hard_pos_recall`` of the bar samples."""
     import numpy as np
     import torch
 
@@ -210,24 +257,58 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
     probe = [pos[j] for j in rng.choice(len(pos), min(len(pos), 200), replace=False)]
     frac = np.mean([_samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r])[1].mean() for i, r in probe])
     n_neg = int(min(len(neg), neg_ratio * len(pos)))
-    frac_epoch = frac * len(pos) / (len(pos) + n_neg)
-    pos_weight = float(np.clip((1 - frac_epoch) / max(frac_epoch, 1e-6), 1.0, 50.0) ** 0.5)
-    log(f"train: {len(pos)} bolt ROIs, {len(neg)} bolt-free ROIs ({n_neg}/epoch), {bar} bar points; "
-        f"pos_weight {pos_weight:.2f}")
     if init:
         from compute.bolts.dgcnn import load_model
 
         model = load_model(init)[0]
     else:
         model = BoltDGCNN()
+    hard, n_hard = [], 0
+    if hard_neg_ratio > 0:
+        from compute.errors import InputError
+
+        if not init:
+            raise InputError("--hard-neg-ratio needs --init (the weights that mine the hard ROIs)")
+        t0 = time.perf_counter()
+        cnt = mine_hard(model, train_data, neg, n, voxel, bcfg.roi_radius_m, bcfg.threshold)
+        hard = [neg[j] for j in np.flatnonzero(cnt >= hard_min_points)]
+        n_hard = int(round(hard_neg_ratio * len(pos))) if hard else 0
+        log(f"hard negatives: {len(hard)} of {len(neg)} bolt-free ROIs with >= {hard_min_points} samples "
+            f"labelled bar ({n_hard}/epoch, {time.perf_counter() - t0:.0f} s)")
+        if stats is not None:
+            stats.update(hard_rois=len(hard), hard_per_epoch=n_hard, mined_rois=len(neg),
+                         mined_hist={str(k): int(np.sum(cnt >= k)) for k in (1, 5, 20, 50)},
+                         mine_seconds=time.perf_counter() - t0)
+    # from the random draw only: the hard ROIs do not shift the balance towards recall
+    hard_pos, n_hard_pos = [], 0
+    if hard_pos_ratio > 0:
+        from compute.errors import InputError
+
+        if not init:
+            raise InputError("--hard-pos-ratio needs --init (the weights that mine the hard ROIs)")
+        rec = mine_hard(model, train_data, pos, n, voxel, bcfg.roi_radius_m, bcfg.threshold, bar_recall=True)
+        hard_pos = [pos[j] for j in np.flatnonzero(rec < hard_pos_recall)]
+        n_hard_pos = int(round(hard_pos_ratio * len(pos))) if hard_pos else 0
+        log(f"hard positives: {len(hard_pos)} of {len(pos)} bolt ROIs with bar recall < {hard_pos_recall} "
+            f"({n_hard_pos}/epoch)")
+        if stats is not None:
+            stats.update(hard_pos_rois=len(hard_pos), hard_pos_per_epoch=n_hard_pos)
+    frac_epoch = frac * len(pos) / (len(pos) + n_neg)
+    pos_weight = float(np.clip((1 - frac_epoch) / max(frac_epoch, 1e-6), 1.0, 50.0) ** 0.5)
+    log(f"train: {len(pos)} bolt ROIs, {len(neg)} bolt-free ROIs ({n_neg}/epoch), {bar} bar points; "
+        f"pos_weight {pos_weight:.2f}")
     opt = torch.optim.Adam(model.parameters(), lr=lr)
-    steps = epochs * -(-(len(pos) + n_neg) // batch)
+    steps = epochs * -(-(len(pos) + n_neg + n_hard + n_hard_pos) // batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 1), pct_start=0.15)
     hist = []
     for ep in range(epochs):
         t0 = time.perf_counter()
         model.train()
         items = pos + [neg[j] for j in rng.choice(len(neg), n_neg, replace=False)]
+        if n_hard:
+            items += [hard[j] for j in rng.choice(len(hard), n_hard, replace=n_hard > len(hard))]
+        if n_hard_pos:
+            items += [hard_pos[j] for j in rng.choice(len(hard_pos), n_hard_pos, replace=n_hard_pos > len(hard_pos))]
         order = rng.permutation(len(items))
         tot, cnt = 0.0, 0
         for b in range(0, len(order), batch):
@@ -347,15 +428,22 @@ def main(args: argparse.Namespace) -> int:
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
             "threads": args.threads, "prefilter": bool(bcfg.prefilter), "val_all_rois": bool(bcfg.prefilter),
-            "neg_ratio": args.neg_ratio,
+            "neg_ratio": args.neg_ratio, "hard_neg_ratio": args.hard_neg_ratio,
+            "hard_min_points": args.hard_min_points if args.hard_neg_ratio > 0 else None,
+            "hard_pos_ratio": args.hard_pos_ratio,
+            "hard_pos_recall": args.hard_pos_recall if args.hard_pos_ratio > 0 else None, **mine_stats,
             "candidate_key": candidate_key(bcfg),
         }
 
     def checkpoint(model, hist, pw):  # a usable weights file after every epoch
         save_model(model, args.out, meta_of(hist, pw))
 
+    mine_stats: dict = {}
     model, hist, pw = train(tr, va, bcfg, args.epochs, args.n_points, args.batch, args.lr, args.neg_ratio,
-                            log=lambda m: print(m, flush=True), on_epoch=checkpoint, init=args.init)
+                            log=lambda m: print(m, flush=True), on_epoch=checkpoint, init=args.init,
+                            hard_neg_ratio=args.hard_neg_ratio, hard_min_points=args.hard_min_points,
+                            stats=mine_stats, hard_pos_ratio=args.hard_pos_ratio,
+                            hard_pos_recall=args.hard_pos_recall)
     t_train = time.perf_counter() - t1
     meta = meta_of(hist, pw)
     save_model(model, args.out, meta)
