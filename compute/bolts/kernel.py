@@ -33,22 +33,6 @@ def mark_blocks(cc, blk, dims, table):
 
 
 @nb.njit(cache=True)
-def bounds(xyz):
-    """(min (3,), max (3,)) of points xyz (M, 3) in one pass (numpy's axis-0 reductions
-    over a C-ordered (M, 3) array walk it three times with strides)."""
-    lo = xyz[0].copy()
-    hi = xyz[0].copy()
-    for i in range(1, xyz.shape[0]):
-        for k in range(3):
-            v = xyz[i, k]
-            if v < lo[k]:
-                lo[k] = v
-            elif v > hi[k]:
-                hi[k] = v
-    return lo, hi
-
-
-@nb.njit(cache=True)
 def segment_counts(pts, keys, start, end, lo, cell, dims, centre, axis, length, core_m, sh_in, sh_out,
                    cap_gap, cap_end, core, shell, caps):
     """``prefilter.shell_counts`` over points bucketed in grid cells (``neighbours.CellGrid``

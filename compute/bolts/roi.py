@@ -38,9 +38,9 @@ def _grid_frame(xyz: np.ndarray, centres: np.ndarray, reach, cell: float | None)
     cell = float(cell or reach.max())
     blk = np.maximum(np.ceil(reach / cell - 1e-9), 1).astype(np.int64)
     pad = int(blk.max())
-    from compute.bolts.kernel import bounds
+    from compute.geom_kernel import bounds
 
-    xlo, xhi = bounds(np.ascontiguousarray(xyz, dtype=np.float64))
+    xlo, xhi = bounds(np.ascontiguousarray(xyz, dtype=np.float64), 64)
     lo = np.minimum(xlo, centres.min(0))  # centres may lie outside the points' box
     dims = np.floor((np.maximum(xhi, centres.max(0)) - lo) / cell).astype(np.int64) + 2 * pad + 1
     cc = np.floor((centres - lo) / cell).astype(np.int64) + pad
