@@ -257,6 +257,11 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
     probe = [pos[j] for j in rng.choice(len(pos), min(len(pos), 200), replace=False)]
     frac = np.mean([_samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r])[1].mean() for i, r in probe])
     n_neg = int(min(len(neg), neg_ratio * len(pos)))
+    if (hard_neg_ratio > 0 or hard_pos_ratio > 0) and not init:
+        from compute.errors import InputError
+
+        flag = "--hard-neg-ratio" if hard_neg_ratio > 0 else "--hard-pos-ratio"
+        raise InputError(f"{flag} needs --init (the weights that mine the hard ROIs)")
     if init:
         from compute.bolts.dgcnn import load_model
 
@@ -265,10 +270,6 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
         model = BoltDGCNN()
     hard, n_hard = [], 0
     if hard_neg_ratio > 0:
-        from compute.errors import InputError
-
-        if not init:
-            raise InputError("--hard-neg-ratio needs --init (the weights that mine the hard ROIs)")
         t0 = time.perf_counter()
         cnt = mine_hard(model, train_data, neg, n, voxel, bcfg.roi_radius_m, bcfg.threshold)
         hard = [neg[j] for j in np.flatnonzero(cnt >= hard_min_points)]
@@ -279,13 +280,8 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
             stats.update(hard_rois=len(hard), hard_per_epoch=n_hard, mined_rois=len(neg),
                          mined_hist={str(k): int(np.sum(cnt >= k)) for k in (1, 5, 20, 50)},
                          mine_seconds=time.perf_counter() - t0)
-    # from the random draw only: the hard ROIs do not shift the balance towards recall
     hard_pos, n_hard_pos = [], 0
     if hard_pos_ratio > 0:
-        from compute.errors import InputError
-
-        if not init:
-            raise InputError("--hard-pos-ratio needs --init (the weights that mine the hard ROIs)")
         rec = mine_hard(model, train_data, pos, n, voxel, bcfg.roi_radius_m, bcfg.threshold, bar_recall=True)
         hard_pos = [pos[j] for j in np.flatnonzero(rec < hard_pos_recall)]
         n_hard_pos = int(round(hard_pos_ratio * len(pos))) if hard_pos else 0
@@ -293,6 +289,7 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
             f"({n_hard_pos}/epoch)")
         if stats is not None:
             stats.update(hard_pos_rois=len(hard_pos), hard_pos_per_epoch=n_hard_pos)
+    # from the random draw only: the hard ROIs do not shift the balance towards recall
     frac_epoch = frac * len(pos) / (len(pos) + n_neg)
     pos_weight = float(np.clip((1 - frac_epoch) / max(frac_epoch, 1e-6), 1.0, 50.0) ** 0.5)
     log(f"train: {len(pos)} bolt ROIs, {len(neg)} bolt-free ROIs ({n_neg}/epoch), {bar} bar points; "
@@ -305,10 +302,9 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
         t0 = time.perf_counter()
         model.train()
         items = pos + [neg[j] for j in rng.choice(len(neg), n_neg, replace=False)]
-        if n_hard:
-            items += [hard[j] for j in rng.choice(len(hard), n_hard, replace=n_hard > len(hard))]
-        if n_hard_pos:
-            items += [hard_pos[j] for j in rng.choice(len(hard_pos), n_hard_pos, replace=n_hard_pos > len(hard_pos))]
+        for mined, k in ((hard, n_hard), (hard_pos, n_hard_pos)):  # the hard ROIs' draws on top
+            if k:
+                items += [mined[j] for j in rng.choice(len(mined), k, replace=k > len(mined))]
         order = rng.permutation(len(items))
         tot, cnt = 0.0, 0
         for b in range(0, len(order), batch):
