@@ -6,7 +6,7 @@ import argparse
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("out", metavar="OUT", help="output folder (scan.ply, labels.ply, gt.json)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes on one machine)")
     p.add_argument("--preset", choices=("small", "paper"), default="small",
                    help="small: <1 M points in seconds; paper: ~21 M points, ~115 bolts")
     p.add_argument("--fabric", choices=("paper", "bedding"), default="paper",
