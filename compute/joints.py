@@ -211,15 +211,6 @@ def bow(uv: np.ndarray, h: np.ndarray) -> float:
     return float(np.abs(k).max() * w * w / 2.0)
 
 
-def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) spanning the plane of unit normal n (3,): e1 = n x a / |n x a|
-    (a = x, or y for normals near x), e2 = n x e1. Written out: np.cross costs ~60 us."""
-    x, y, z = float(n[0]), float(n[1]), float(n[2])
-    e1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
-    e1 /= np.sqrt(e1 @ e1)
-    return e1, np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])
-
-
 def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
                max_vertices: int = 200, min_area: float = 0.0) -> tuple[np.ndarray, float]:
     """Outline polygon (V, 2) and area (m2) of points on a plane (M, 2).
@@ -383,7 +374,7 @@ def cell_purity(p: np.ndarray, inl: np.ndarray, c: np.ndarray, n: np.ndarray, ce
     broken rock that the plane happens to cut, the rest of the rough surface lies just off
     it and the share is low. Returns (len(inl),) float.
     """
-    e1, e2 = _basis(n)
+    e1, e2 = ori.plane_basis(n)
     d = p - c
     near = np.flatnonzero(np.abs(d @ n) <= reach_m)
     ij = np.floor(np.stack([d[near] @ e1, d[near] @ e2], axis=1) / cell).astype(np.int64)
@@ -486,7 +477,7 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
     fits = _merge_coplanar(p, fits, cfg.merge_angle_deg, cfg.merge_dist_m, cfg.merge_gap_m, max_rms)
     out = []
     for f in fits:
-        e1, e2 = _basis(f.normal)
+        e1, e2 = ori.plane_basis(f.normal)
         d = p[f.idx] - f.centroid
         uv = np.stack([d @ e1, d @ e2], axis=1)
         if bow(uv, d @ f.normal) > cfg.max_bow_m:

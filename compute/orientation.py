@@ -9,6 +9,8 @@ trend/plunge of their downward-pointing direction (lower hemisphere).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -22,6 +24,7 @@ __all__ = [
     "axial_angle_deg",
     "orientation_tensor_mean",
     "fisher_stats",
+    "plane_basis",
 ]
 
 
@@ -30,6 +33,27 @@ def unit(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.where(n == 0.0, 1.0, n)
+
+
+def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors spanning the plane of unit normal(s) n (..., 3) -> (e1, e2), each
+    (..., 3): e1 = n x a / |n x a| with a = x (y for normals within 26 deg of x), e2 = n x e1.
+    The one basis every stage uses (plane outlines, bolt fits, stereonet cones, USD prims,
+    the simulator's faces); written out, as np.cross costs ~60 us a call."""
+    n = np.asarray(n, dtype=np.float64)
+    if n.ndim == 1:  # one normal: plain floats, same arithmetic as the batched path
+        x, y, z = float(n[0]), float(n[1]), float(n[2])
+        a, b, c = (-z, 0.0, x) if abs(x) >= 0.9 else (0.0, z, -y)
+        s = math.sqrt(a * a + b * b + c * c)
+        a, b, c = a / s, b / s, c / s
+        return np.array([a, b, c]), np.array([y * c - z * b, z * a - x * c, x * b - y * a])
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    zero = np.zeros_like(x)
+    near_x = (np.abs(x) >= 0.9)[..., None]
+    e1 = np.where(near_x, np.stack([-z, zero, x], axis=-1), np.stack([zero, z, -y], axis=-1))
+    e1 = e1 / np.sqrt(np.sum(e1 * e1, axis=-1, keepdims=True))
+    a, b, c = e1[..., 0], e1[..., 1], e1[..., 2]
+    return e1, np.stack([y * c - z * b, z * a - x * c, x * b - y * a], axis=-1)
 
 
 def upward(n: np.ndarray) -> np.ndarray:

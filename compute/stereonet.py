@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from compute.errors import InputError
-from compute.orientation import line_trend_plunge, trend_plunge_to_vector, unit
+from compute.orientation import line_trend_plunge, plane_basis, trend_plunge_to_vector, unit
 
 PROJECTIONS = {"equal_angle": "equal angle (Wulff)", "equal_area": "equal area (Schmidt)"}
 BOLT_COLOURS = {"exposed_length": ("exposed length (cm)", "viridis"),
@@ -91,9 +91,7 @@ def small_circle(axis, half_angle_deg: float, projection: str = "equal_angle",
     ax = unit(np.asarray(axis, dtype=np.float64))
     if ax[2] > 0:
         ax = -ax
-    helper = np.array([1.0, 0.0, 0.0]) if abs(ax[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = unit(np.cross(ax, helper))
-    e2 = np.cross(ax, e1)
+    e1, e2 = plane_basis(ax)
     h = np.radians(half_angle_deg)
     s = np.linspace(0.0, 2 * np.pi, n)
     v = np.cos(h) * ax + np.sin(h) * (np.cos(s)[:, None] * e1 + np.sin(s)[:, None] * e2)

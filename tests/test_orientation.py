@@ -65,3 +65,26 @@ def test_result_json_and_points_round_trip(tmp_path):
     assert back.sets[0].dip_direction_deg == 114.0 and back.bolts is None
     assert np.array_equal(back.points.xyz, pts.xyz)  # float64 kept exactly at mine-grid offsets
     assert back.points.bolt_id.tolist() == [-1, 7]
+
+
+def test_plane_basis_is_orthonormal_and_the_same_one_or_batched():
+    """One basis for every stage: e1, e2 unit, perpendicular to n and to each other, right
+    handed (e1 x e2 = n); a single normal gives the same bits as its row of a batch, and
+    both equal the np.cross form (n x a / |n x a|, a = x or y) the stages used before."""
+    rng = np.random.default_rng(3)
+    n = o.unit(rng.normal(size=(2000, 3)))
+    n[:4] = [[1, 0, 0], [0, 1, 0], [0, 0, -1], [0.9, 0.43589, 0]]
+    n = o.unit(n)
+    e1, e2 = o.plane_basis(n)
+    assert e1.shape == e2.shape == (2000, 3)
+    for v in (e1, e2):
+        assert np.allclose(np.linalg.norm(v, axis=1), 1, atol=1e-12)
+        assert np.abs(np.einsum("ij,ij->i", v, n)).max() < 1e-12
+    assert np.abs(np.einsum("ij,ij->i", e1, e2)).max() < 1e-12
+    assert np.allclose(np.cross(e1, e2), n, atol=1e-12)
+    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    r1 = o.unit(np.cross(n, a))
+    assert np.array_equal(e1, r1) and np.array_equal(e2, np.cross(n, r1))
+    for i in range(0, 2000, 97):
+        s1, s2 = o.plane_basis(n[i])
+        assert s1.shape == (3,) and np.array_equal(s1, e1[i]) and np.array_equal(s2, e2[i])

@@ -12,7 +12,7 @@ import numpy as np
 
 from compute.errors import InputError
 from compute.model import Bolt, Result
-from compute.orientation import unit
+from compute.orientation import plane_basis as _plane_basis, unit
 from compute.stereonet import set_colour_rgb
 
 DEFAULT_BOLT_LENGTH_M = 2.4  # same default as compute.config.AssessmentConfig
@@ -112,10 +112,7 @@ def quat_rotate(q: tuple[float, float, float, float], v: np.ndarray) -> np.ndarr
 
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (3,) spanning the plane with the given normal."""
-    n = unit(np.asarray(normal, dtype=np.float64))
-    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = unit(np.cross(n, ref))
-    return u, np.cross(n, u)
+    return _plane_basis(unit(np.asarray(normal, dtype=np.float64)))
 
 
 def _is_ear(p2: np.ndarray, idx: list[int], i: int) -> bool:

@@ -17,7 +17,7 @@ import numpy as np
 
 from compute.errors import InputError
 from compute.model import Bolt, JointSet, Plane
-from compute.orientation import unit
+from compute.orientation import plane_basis
 
 
 def _rows(values: list, ids: list[int], what: str, field: str) -> np.ndarray:
@@ -45,15 +45,6 @@ def _unit_rows(values: list, ids: list[int], what: str, field: str) -> np.ndarra
         k = int(np.argmin(norm))
         raise InputError(f"{what} {ids[k]}: {field}: zero-length direction {values[k]!r}")
     return a / norm[:, None] if len(a) else a
-
-
-def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (u, v) spanning the plane of unit ``normal`` (P, 3) -> (P, 3), (P, 3)."""
-    n = np.atleast_2d(normal)
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    u = unit(np.cross(n, helper))
-    v = np.cross(n, u)
-    return u, v
 
 
 @dataclass

@@ -7,9 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from compute.model import Bolt, JointSet, Plane
-from compute.orientation import dip_dd_to_normal, line_trend_plunge, normal_to_dip_dd, unit
-
-from .geometry import plane_basis
+from compute.orientation import dip_dd_to_normal, line_trend_plunge, normal_to_dip_dd, plane_basis, unit
 
 PAPER_FABRIC = [(68, 114), (75, 235), (70, 315), (62, 276), (35, 112), (66, 58)]  # dip/dd
 

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from compute.neighbours import radius_components
-from compute.orientation import axial_angle_deg, unit
+from compute.orientation import axial_angle_deg, plane_basis, unit
 
 
 @dataclass
@@ -62,8 +62,7 @@ def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
     best = None
     for d0 in inits:
         d0 = unit(d0)
-        u = unit(np.cross(d0, [1.0, 0, 0] if abs(d0[0]) < 0.9 else [0, 1.0, 0]))
-        v = np.cross(d0, u)
+        u, v = plane_basis(d0)
         # shift the start so the bar surface, not its centre line, holds the points
         c0 = centre
 
@@ -97,8 +96,7 @@ def _surface_crossing(c: np.ndarray, d: np.ndarray, rock: np.ndarray, sc: np.nda
     of the gap along |t| <= 0.6 m (5 mm steps) refined by bisection, and the crossing
     nearest the bar's own extent ``t_range`` (tmin, tmax along d) kept: the quadratic can
     meet the line a second time out in the drive. Falls back to the plane."""
-    u = unit(np.cross(sn, [1.0, 0, 0] if abs(sn[0]) < 0.9 else [0, 1.0, 0]))
-    v = np.cross(sn, u)
+    u, v = plane_basis(sn)
     q = rock - sc
     uu, vv, ww = q @ u, q @ v, q @ sn
     A = np.stack([np.ones_like(uu), uu, vv, uu * uu, uu * vv, vv * vv], 1)

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from compute.model import GTBolt
-from compute.orientation import unit
+from compute.orientation import plane_basis, unit
 from compute.synthetic.drive import DriveFrame, Profile
-from compute.synthetic.mesh import Part, cylinder, frame_of, tube
+from compute.synthetic.mesh import Part, cylinder, tube
 
 BAR_D = 0.022
 PLATE_R = 0.075
@@ -53,14 +53,14 @@ def _deviation(rng, max_deg: float) -> float:
 
 
 def _rotate_away(n: np.ndarray, angle_deg: float, az: float) -> np.ndarray:
-    e1, e2 = frame_of(n)
+    e1, e2 = plane_basis(n)
     a = np.radians(angle_deg)
     return unit(np.cos(a) * n + np.sin(a) * (np.cos(az) * e1 + np.sin(az) * e2))
 
 
 def plate_mesh(centre, normal, kind: str, h: float):
     """Plate of radius 75 mm bulging by ``h`` towards ``normal`` (domed or bent)."""
-    e1, e2 = frame_of(normal)
+    e1, e2 = plane_basis(normal)
     rr = np.linspace(0, PLATE_R, 7)[1:]
     ang = np.linspace(0, 2 * np.pi, 28, endpoint=False)
     R, A = np.meshgrid(rr, ang, indexing="ij")

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from compute.orientation import unit
+from compute.orientation import plane_basis, unit
 from compute.synthetic.drive import DriveFrame, Profile
-from compute.synthetic.mesh import Part, frame_of, grid_triangles, tube
+from compute.synthetic.mesh import Part, grid_triangles, tube
 
 REFLECT = {"vent_duct": 0.80, "eye_bolt": 0.35, "duct_hanger": 0.30, "cable": 0.10,
            "cable_hanger": 0.35, "pipe": 0.40, "pipe_bracket": 0.35, "mesh": 0.45,
@@ -95,7 +95,7 @@ def _bridging(dep: np.ndarray, cells: int) -> np.ndarray:
 
 def _ring(centre, normal, radius, r_tube, n=16):
     """A torus (closed ring) of ``radius`` around unit ``normal`` -> (V,3), (T,3)."""
-    e1, e2 = frame_of(unit(normal))
+    e1, e2 = plane_basis(unit(normal))
     a = np.linspace(0, 2 * np.pi, n + 1)
     path = centre + radius * (np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2)
     return tube(path, r_tube, n_around=6, caps=False)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compute.orientation import dip_dd_to_normal, unit
+from compute.orientation import dip_dd_to_normal, plane_basis
 
 
 @dataclass
@@ -60,14 +60,10 @@ def fisher_sample(rng: np.random.Generator, mean: np.ndarray, kappa: float, n: i
     phi = rng.random(n) * 2 * np.pi
     r = np.sqrt(np.clip(1 - w * w, 0, None))
     local = np.stack([r * np.cos(phi), r * np.sin(phi), w], axis=1)
-    e1, e2 = _basis(mean)
+    e1, e2 = plane_basis(mean)
     return local[:, :1] * e1 + local[:, 1:2] * e2 + local[:, 2:3] * mean
 
 
-def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = unit(np.cross(n, a))
-    return e1, np.cross(n, e1)
 
 
 def generate_planes(rng: np.random.Generator, fabric, lo: np.ndarray, hi: np.ndarray, keep,
@@ -83,7 +79,7 @@ def generate_planes(rng: np.random.Generator, fabric, lo: np.ndarray, hi: np.nda
                         for z in (lo[2], hi[2])])
     for k, spec in enumerate(fabric):
         m = dip_dd_to_normal(spec.dip_deg, spec.dip_direction_deg)
-        e1, e2 = _basis(m)
+        e1, e2 = plane_basis(m)
         d = corners @ m
         a1, a2 = corners @ e1, corners @ e2
         step = 0.6 * spec.persistence_m

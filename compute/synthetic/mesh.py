@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from compute.model import CLASS_ID
-from compute.orientation import unit
+from compute.orientation import plane_basis, unit
 
 
 @dataclass
@@ -67,11 +67,6 @@ def grid_triangles(n0: int, n1: int) -> np.ndarray:
     return np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.int64)
 
 
-def frame_of(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors perpendicular to unit ``axis`` and to each other."""
-    a = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = unit(np.cross(axis, a))
-    return e1, np.cross(axis, e1)
 
 
 def tube(path: np.ndarray, radius, n_around: int = 12, caps: bool = True):
@@ -81,7 +76,7 @@ def tube(path: np.ndarray, radius, n_around: int = 12, caps: bool = True):
     radius = np.broadcast_to(np.asarray(radius, np.float64), (m,))
     tang = np.gradient(path, axis=0)
     tang = unit(tang)
-    e1, _ = frame_of(tang[0])
+    e1, _ = plane_basis(tang[0])
     rings = []
     prev = e1
     ang = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
@@ -114,7 +109,7 @@ def cylinder(p0: np.ndarray, p1: np.ndarray, radius: float, n_around: int = 12):
 
 def disk_surface(centre, normal, radius, height_fn, n_r: int = 6, n_a: int = 24):
     """A surface of revolution z = height_fn(r) over a disk (fan grid) -> (V,3), (T,3)."""
-    e1, e2 = frame_of(unit(normal))
+    e1, e2 = plane_basis(unit(normal))
     rr = np.linspace(0, radius, n_r + 1)[1:]
     ang = np.linspace(0, 2 * np.pi, n_a, endpoint=False)
     R, A = np.meshgrid(rr, ang, indexing="ij")
