@@ -379,10 +379,13 @@ def cell_purity(p: np.ndarray, inl: np.ndarray, c: np.ndarray, n: np.ndarray, ce
     near = np.flatnonzero(np.abs(d @ n) <= reach_m)
     ij = np.floor(np.stack([d[near] @ e1, d[near] @ e2], axis=1) / cell).astype(np.int64)
     key = (ij[:, 0] - ij[:, 0].min()) * (int(np.ptp(ij[:, 1])) + 1) + (ij[:, 1] - ij[:, 1].min())
-    ukey, cell_of = np.unique(key, return_inverse=True)
+    if int(key.max(initial=0)) < 8 * len(key) + 1024:  # dense enough: count per key, no sort
+        cell_of = key
+    else:
+        _, cell_of = np.unique(key, return_inverse=True)
     is_in = np.zeros(len(p), dtype=bool)
     is_in[inl] = True
-    share = np.bincount(cell_of, weights=is_in[near], minlength=len(ukey)) / np.bincount(cell_of, minlength=len(ukey))
+    share = np.bincount(cell_of, weights=is_in[near]) / np.maximum(np.bincount(cell_of), 1)
     out_share = np.zeros(len(p))
     out_share[near] = share[cell_of]
     return out_share[inl]

@@ -368,3 +368,27 @@ def test_assign_kernel_equals_reference():
         fast, ref = _assign(n, means, angle), _assign_reference(n, means, angle)
         assert fast.dtype == ref.dtype == np.int32 and np.array_equal(fast, ref)
         assert (ref == -1).any() == (angle < 90)
+
+
+@pytest.mark.parametrize("spread", [1.0, 400.0])  # dense cell keys (bincount) and sparse ones (unique)
+def test_cell_purity_equals_a_plain_count_per_cell(spread):
+    from compute.joints import cell_purity
+
+    rng = np.random.default_rng(5)
+    p = np.c_[rng.uniform(0, spread, (3000, 2)), rng.normal(0, 0.01, 3000)]
+    p[:50, :2] = rng.uniform(0, 0.2, (50, 2))  # a dense corner
+    c, n, cell, reach = np.zeros(3), np.array([0, 0, 1.0]), 0.08, 0.03
+    inl = np.flatnonzero(np.abs(p[:, 2]) <= 0.006)
+    got = cell_purity(p, inl, c, n, cell, reach)
+    e1, e2 = ori.plane_basis(n)
+    near = np.abs((p - c) @ n) <= reach
+    cells = {}
+    for i in np.flatnonzero(near):
+        k = (int(np.floor((p[i] - c) @ e1 / cell)), int(np.floor((p[i] - c) @ e2 / cell)))
+        cells.setdefault(k, []).append(i)
+    is_in = np.isin(np.arange(len(p)), inl)
+    want = []
+    for i in inl:
+        k = (int(np.floor((p[i] - c) @ e1 / cell)), int(np.floor((p[i] - c) @ e2 / cell)))
+        want.append(is_in[cells[k]].mean())
+    assert np.allclose(got, want, rtol=0, atol=1e-12)
