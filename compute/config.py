@@ -191,6 +191,13 @@ class BoltsConfig:
     bar_cap_gap_m: float = 0.02  # end caps: the line beyond each end of the piece, from ...
     bar_cap_end_m: float = 0.08  # ... this far to this far; a bar's tip has an empty cap
     bar_max_cap_points: int = 0  # full-resolution points allowed in the emptier cap
+    bar_split: bool = True  # cut pieces too long / crooked for a bar into straight segments
+    bar_split_tol_m: float = 0.012  # a segment's points lie within this of its line
+    bar_split_max_length_m: float = 2.0  # longer pieces (rock edges, cables) are not cut
+    bar_split_max_lines: int = 4  # segments looked for per piece
+    bar_max_surface_angle_deg: float = 65.0  # piece line vs surface normal (90: off; validation bolts <= 65)
+    bar_surface_scale_m: float = 0.3  # surface normal from the processed cloud within this
+    min_bolt_score: float = 0.85  # a detection's mean bar probability (best F1 on validation drives 1090-1092)
 
     def validate(self):
         _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
@@ -218,6 +225,13 @@ class BoltsConfig:
         _check(0 <= self.bar_cap_gap_m < self.bar_cap_end_m <= 0.3, "bolts.bar_cap_gap_m/bar_cap_end_m",
                (self.bar_cap_gap_m, self.bar_cap_end_m), "0 <= gap < end <= 0.3 m")
         _check(self.bar_max_cap_points >= 0, "bolts.bar_max_cap_points", self.bar_max_cap_points, ">= 0")
+        _check(0.002 <= self.bar_split_tol_m <= 0.05, "bolts.bar_split_tol_m", self.bar_split_tol_m, "0.002..0.05 m")
+        _check(self.bar_split_max_length_m > 0, "bolts.bar_split_max_length_m", self.bar_split_max_length_m, "> 0 m")
+        _check(1 <= self.bar_split_max_lines <= 50, "bolts.bar_split_max_lines", self.bar_split_max_lines, "1..50")
+        _check(0 < self.bar_max_surface_angle_deg <= 90, "bolts.bar_max_surface_angle_deg",
+               self.bar_max_surface_angle_deg, "0..90 deg (90: off)")
+        _check(0.05 <= self.bar_surface_scale_m <= 2, "bolts.bar_surface_scale_m", self.bar_surface_scale_m, "0.05..2 m")
+        _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0..1")
 
 
 @dataclass

@@ -147,7 +147,7 @@ def test_prefilter_keeps_a_bar_and_rejects_a_rock_step():
     bar, pn = make_bolt(rng, np.array([0.35, 0.6, 3.0]), [0, 0, 1.0], 0.2)
     full = np.concatenate([rock, riser, bar, pn])
     cent, _, lin = processed(full)
-    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    pc = bar_pieces(cent, lin, full, BoltsConfig(bar_max_surface_angle_deg=90))  # the shell test alone
     kept = pc.centre[pc.keep]
     assert len(kept) == 1
     assert np.linalg.norm(kept[0, :2] - [0.35, 0.6]) < 0.03
@@ -155,6 +155,10 @@ def test_prefilter_keeps_a_bar_and_rejects_a_rock_step():
     # only by the full-resolution shell test
     on_step = (pc.core[:, 0] >= 0) & (pc.centre[:, 0] > 0.75)
     assert on_step.sum() >= 2 and not pc.keep[on_step].any()
+    # they also run along the roof: the default surface-angle test rejects them first
+    pc2 = bar_pieces(cent, lin, full, BoltsConfig())
+    assert np.array_equal(pc2.centre[pc2.keep], kept)
+    assert (pc2.surface_angle[on_step] > 65).all()
 
 
 def test_prefilter_rejects_a_piece_whose_line_runs_on():
@@ -174,7 +178,7 @@ def test_prefilter_rejects_a_piece_whose_line_runs_on():
     cent, _, lin = processed(full)
     on_wire = np.abs(cent[:, 2] - 2.85) < 0.03
     lin = np.where(on_wire & ((cent[:, 1] < 0.5) | (cent[:, 1] > 0.65)), 0.0, lin)  # linear over 15 cm only
-    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    pc = bar_pieces(cent, lin, full, BoltsConfig(bar_max_surface_angle_deg=90))  # the end caps alone
     kept = pc.centre[pc.keep]
     assert len(kept) == 1 and np.linalg.norm(kept[0, :2] - [0.3, 0.6]) < 0.03
     w = np.flatnonzero((np.abs(pc.centre[:, 2] - 2.85) < 0.03) & (pc.core[:, 0] >= 0))
@@ -184,6 +188,77 @@ def test_prefilter_rejects_a_piece_whose_line_runs_on():
     assert pc.caps[w[0]].min() > 20 and not pc.keep[w[0]]
     b = np.flatnonzero(pc.keep)[0]
     assert pc.caps[b].min() == 0
+    # the wire also lies along the roof, 90 deg from its normal: the surface-angle test
+    # alone rejects it before any full-resolution count, and keeps the bar (~0 deg)
+    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    assert np.flatnonzero(pc.keep).tolist() == [b]
+    assert pc.surface_angle[b] < 10 and pc.surface_angle[w[0]] > 80 and pc.core[w[0], 0] == -1
+
+
+def test_prefilter_splits_a_bar_joined_to_mesh_wire():
+    """Mesh wire pressed onto the rock under the plate joins the bar's linear points into one
+    crooked piece, which fails the shape test; cut into straight segments, the bar's
+    segment passes every test (the wire's lie in the rock surface) and is kept."""
+    from compute.bolts.prefilter import bar_pieces
+
+    rng = np.random.default_rng(8)
+    g = np.arange(0, 1.2, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    rock = np.stack([x, y, np.full(x.size, 3.0)], 1)
+    bar, pn = make_bolt(rng, np.array([0.6, 0.6, 3.0]), [0, 0, 1.0], 0.22)
+    wire = _cylinder(rng, np.array([0.1, 0.6, 2.9972]), [1.0, 0, 0], 1.0, 0.0028, 0.002)  # 5.6 mm, on the rock
+    full = np.concatenate([rock, bar, pn, wire])
+    cent, _, lin = processed(full)
+    near = np.linalg.norm(cent[:, :2] - [0.6, 0.6], axis=1) < 0.03
+    on_wire = (np.abs(cent[:, 1] - 0.6) < 0.015) & (cent[:, 2] < 3.01)
+    lin = np.where(near | on_wire, 1.0, 0.0)  # bar and wire linear, touching at the plate
+    whole = bar_pieces(cent, lin, full, BoltsConfig(bar_split=False))
+    assert not whole.keep.any()  # one crooked piece (bar + wire): too long for a bar
+    pc = bar_pieces(cent, lin, full, BoltsConfig())
+    kept = pc.centre[pc.keep]
+    assert len(kept) == 1 and np.linalg.norm(kept[0, :2] - [0.6, 0.6]) < 0.03
+    assert abs(pc.axis[pc.keep][0, 2]) > 0.95
+
+
+def test_split_lines_kernel_equals_the_reference():
+    """The numba ``split_lines`` gives the plain loop's segments on pieces of bars, bent
+    wires, crossing lines and scatter."""
+    from compute.bolts.kernel import split_lines
+    from compute.bolts.prefilter import LINE_HYPOTHESES, split_lines_reference
+
+    rng = np.random.default_rng(9)
+    pieces = []
+    for k in range(40):
+        parts = []
+        for _ in range(rng.integers(1, 4)):
+            d = unit(rng.normal(size=3))
+            t = rng.uniform(0, rng.uniform(0.05, 0.6), rng.integers(3, 60))
+            parts.append(rng.uniform(-0.3, 0.3, 3) + np.outer(t, d) + rng.normal(0, 0.004, (len(t), 3)))
+        if k % 5 == 0:
+            parts.append(rng.uniform(-0.3, 0.3, (20, 3)))
+        pieces.append(np.concatenate(parts))
+    pts = np.concatenate(pieces)
+    lens = np.array([len(p) for p in pieces])
+    end = np.cumsum(lens)
+    start = end - lens
+    ref = split_lines_reference(pts, start, end, 0.012, 3, 0.05, 4)
+    got = np.full(len(pts), -1, np.int64)
+    n = split_lines(pts, start, end, 0.012, 3, 0.05, 4, LINE_HYPOTHESES, got)
+    assert n == ref.max() + 1 > 40 and np.array_equal(got, ref)
+
+
+def test_surface_angles_equal_the_kd_tree_reference():
+    from compute.bolts.prefilter import surface_angles, surface_angles_reference
+
+    rng = np.random.default_rng(10)
+    roof = make_roof(rng, size=1.6, spacing=0.02)
+    centre = np.c_[rng.uniform(0, 1.6, (50, 2)), np.full(50, 2.9)]
+    centre[-1] = [5.0, 5.0, 5.0]  # nothing near: nan in both
+    axis = unit(rng.normal(size=(50, 3)))
+    ref = surface_angles_reference(roof, centre, axis, 0.3)
+    got = surface_angles(roof, centre, axis, 0.3)
+    assert np.isnan(ref[-1]) and np.isnan(got[-1])
+    assert np.allclose(got[:-1], ref[:-1], atol=1e-6)
 
 
 def test_shell_counts_grid_equals_the_kd_tree_counts():

@@ -76,3 +76,132 @@ def segment_counts(pts, keys, start, end, lo, cell, dims, centre, axis, length, 
                             beyond = abs(t) - half
                             if r <= core_m and beyond > cap_gap and beyond <= cap_end:
                                 caps[i, hi] += 1
+
+
+@nb.njit(cache=True)
+def _line_hypothesis(k, m):
+    """The k-th pair (i, j) of positions among m remaining points (fixed, no RNG; shared
+    with ``prefilter.split_lines_reference``)."""
+    return (k * 7919 + 13) % m, (k * 104729 + 7 + m // 2) % m
+
+
+@nb.njit(cache=True)
+def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labels):
+    """``prefilter.split_lines_reference`` for all pieces at once: pts (K, 3) grouped by
+    piece (rows start[p]:end[p]); labels (K,) int64 filled with the segment id (0.., in
+    order of discovery) or -1. Returns the number of segments."""
+    tol2 = tol * tol
+    nseg = 0
+    for p in range(start.shape[0]):
+        s0, e0 = start[p], end[p]
+        left = np.arange(s0, e0)
+        m = e0 - s0
+        for _ in range(max_lines):
+            if m < min_pts:
+                break
+            best, bi, bd0, bd1, bd2 = -1, -1, 0.0, 0.0, 0.0
+            for k in range(hypotheses):
+                a, b = _line_hypothesis(k, m)
+                i, j = left[a], left[b]
+                d0, d1, d2 = pts[j, 0] - pts[i, 0], pts[j, 1] - pts[i, 1], pts[j, 2] - pts[i, 2]
+                L = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                if L <= 0.01:
+                    continue
+                d0, d1, d2 = d0 / L, d1 / L, d2 / L
+                cnt = 0
+                for q in range(m):
+                    r = left[q]
+                    v0, v1, v2 = pts[r, 0] - pts[i, 0], pts[r, 1] - pts[i, 1], pts[r, 2] - pts[i, 2]
+                    t = v0 * d0 + v1 * d1 + v2 * d2
+                    if v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2:
+                        cnt += 1
+                if cnt > best:
+                    best, bi, bd0, bd1, bd2 = cnt, i, d0, d1, d2
+            if best < min_pts:
+                break
+            # refit: centroid and principal direction of the hypothesis' inliers
+            inl = np.zeros(m, np.bool_)
+            for q in range(m):
+                r = left[q]
+                v0, v1, v2 = pts[r, 0] - pts[bi, 0], pts[r, 1] - pts[bi, 1], pts[r, 2] - pts[bi, 2]
+                t = v0 * bd0 + v1 * bd1 + v2 * bd2
+                inl[q] = v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2
+            sel = left[inl]
+            c = np.zeros(3)
+            for r in sel:
+                c += pts[r]
+            c /= sel.shape[0]
+            cov = np.zeros((3, 3))
+            for r in sel:
+                v = pts[r] - c
+                cov += np.outer(v, v)
+            _, vec = np.linalg.eigh(cov)
+            u = vec[:, 2].copy()
+            ts = np.empty(m)
+            for q in range(m):
+                r = left[q]
+                v0, v1, v2 = pts[r, 0] - c[0], pts[r, 1] - c[1], pts[r, 2] - c[2]
+                t = v0 * u[0] + v1 * u[1] + v2 * u[2]
+                inl[q] = v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2
+                ts[q] = t
+            pos = np.flatnonzero(inl)
+            o = pos[np.argsort(ts[pos], kind="mergesort")]
+            g0 = 0
+            for g in range(1, o.shape[0] + 1):
+                if g == o.shape[0] or ts[o[g]] - ts[o[g - 1]] > link:
+                    if g - g0 >= min_pts:
+                        for q in o[g0:g]:
+                            labels[left[q]] = nseg
+                        nseg += 1
+                    g0 = g
+            left = left[~inl]
+            m = left.shape[0]
+    return nseg
+
+
+@nb.njit(cache=True)
+def ball_moments(pts, keys, start, end, lo, cell, dims, centre, radius, count, mean, cov):
+    """Per centre i (C, 3), the points of pts (cell-sorted as in ``segment_counts``) within
+    ``radius``: count (C,), mean (C, 3) and covariance sums (C, 3, 3) about that mean
+    (two passes, so no cancellation in the local frame)."""
+    r2 = radius * radius
+    for i in range(centre.shape[0]):
+        c0, c1, c2 = centre[i, 0], centre[i, 1], centre[i, 2]
+        a0 = max(int(np.floor((c0 - radius - lo[0]) / cell)), 0)
+        a1 = min(int(np.floor((c0 + radius - lo[0]) / cell)), dims[0] - 1)
+        b0 = max(int(np.floor((c1 - radius - lo[1]) / cell)), 0)
+        b1 = min(int(np.floor((c1 + radius - lo[1]) / cell)), dims[1] - 1)
+        e0 = max(int(np.floor((c2 - radius - lo[2]) / cell)), 0)
+        e1 = min(int(np.floor((c2 + radius - lo[2]) / cell)), dims[2] - 1)
+        for rnd in range(2):
+            for a in range(a0, a1 + 1):
+                for b in range(b0, b1 + 1):
+                    for e in range(e0, e1 + 1):
+                        key = (a * dims[1] + b) * dims[2] + e
+                        j = np.searchsorted(keys, key)
+                        if j >= keys.shape[0] or keys[j] != key:
+                            continue
+                        for p in range(start[j], end[j]):
+                            q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
+                            if q0 * q0 + q1 * q1 + q2 * q2 > r2:
+                                continue
+                            if rnd == 0:
+                                count[i] += 1
+                                mean[i, 0] += pts[p, 0]
+                                mean[i, 1] += pts[p, 1]
+                                mean[i, 2] += pts[p, 2]
+                            else:
+                                d0, d1, d2 = pts[p, 0] - mean[i, 0], pts[p, 1] - mean[i, 1], pts[p, 2] - mean[i, 2]
+                                cov[i, 0, 0] += d0 * d0
+                                cov[i, 0, 1] += d0 * d1
+                                cov[i, 0, 2] += d0 * d2
+                                cov[i, 1, 1] += d1 * d1
+                                cov[i, 1, 2] += d1 * d2
+                                cov[i, 2, 2] += d2 * d2
+            if rnd == 0 and count[i] > 0:
+                mean[i, 0] /= count[i]
+                mean[i, 1] /= count[i]
+                mean[i, 2] /= count[i]
+        cov[i, 1, 0] = cov[i, 0, 1]
+        cov[i, 2, 0] = cov[i, 0, 2]
+        cov[i, 2, 1] = cov[i, 1, 2]

@@ -19,6 +19,13 @@ steps are linear too, but the rock surface continues beside them; cables are lon
    piece's end, within ``core_m``): a bar ends at its head, while a cable, a wire or a
    rock edge runs on (a fifth fewer ROIs at equal candidate recall on the held-out scans).
 
+A piece too long or too crooked for a bar (``bar_split``: a bar joined to mesh wire, a
+strap, its own plate or a rock edge at its foot) is first cut into straight segments
+(``split_lines``: RANSAC lines within ``bar_split_tol_m``, cut at gaps), which then take
+the same tests. Last, a bar stands out of the rock, a wire, strap or rock edge lies along
+it: a kept piece's line must lie within ``bar_max_surface_angle_deg`` of the surface
+normal (PCA of the processed cloud within ``bar_surface_scale_m``).
+
 The kept pieces' centroids are the ROI centres, one ROI per piece. All local frame, m.
 """
 from __future__ import annotations
@@ -43,6 +50,7 @@ class Pieces:
     shell: np.ndarray  # (P, 2) full-resolution points in the shell, per half (-1: not measured)
     caps: np.ndarray  # (P, 2) full-resolution points on the line beyond each end (-1: not measured)
     keep: np.ndarray  # (P,) bool, passes every test
+    surface_angle: np.ndarray | None = None  # (P,) deg between line and surface normal (nan: not measured)
 
 
 def piece_lines(xyz: np.ndarray, comp: np.ndarray, n: int):
@@ -123,13 +131,143 @@ def shell_counts_grid(full_xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray
     pts = np.ascontiguousarray(full_xyz[_near_cells_mask(full_xyz, centre, reach, cell=cell)], dtype=np.float64)
     if len(pts) == 0:
         return core, shell, caps
-    lo, dims = grid_dims(pts, cell)
+    lo, dims = grid_dims(pts, cell, parallel=True)
     g = sorted_cells(pts, cell, lo, dims)
     segment_counts(np.ascontiguousarray(pts[g.order]), g.keys, g.start, g.end, g.lo, g.cell, g.dims,
                    np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(axis, dtype=np.float64),
                    np.ascontiguousarray(length, dtype=np.float64), float(core_m), float(shell_m[0]),
                    float(shell_m[1]), float(cap_m[0]), float(cap_m[1]), core, shell, caps)
     return core, shell, caps
+
+
+LINE_HYPOTHESES = 64  # RANSAC line hypotheses per round of ``split_lines``
+
+
+def split_lines_reference(pts: np.ndarray, start: np.ndarray, end: np.ndarray, tol: float, min_pts: int,
+                          link: float, max_lines: int, hypotheses: int = LINE_HYPOTHESES) -> np.ndarray:
+    """Straight segments in each piece: pts (K, 3) grouped by piece (rows start[p]:end[p])
+    -> labels (K,) int64, segment id 0.. in order of discovery, -1 in none.
+
+    Per piece, up to ``max_lines`` rounds: of ``hypotheses`` lines through fixed pairs of
+    the remaining points (``kernel._line_hypothesis``; pairs closer than 1 cm skipped) the
+    one with most points within ``tol`` wins, is refitted (centroid and principal axis of
+    those points), and its points within ``tol`` are cut along the line at gaps over
+    ``link``; runs of >= ``min_pts`` points become segments; all of them leave the rest.
+    The plain loop that ``kernel.split_lines`` is tested against."""
+    from compute.bolts.kernel import _line_hypothesis
+
+    labels = np.full(len(pts), -1, np.int64)
+    nseg = 0
+    for s0, e0 in zip(start, end):
+        left = np.arange(s0, e0)
+        for _ in range(max_lines):
+            if len(left) < min_pts:
+                break
+            q = pts[left]
+            best, line = -1, None
+            for k in range(hypotheses):
+                a, b = _line_hypothesis(k, len(left))
+                d = q[b] - q[a]
+                L = np.sqrt(d @ d)
+                if L <= 0.01:
+                    continue
+                d = d / L
+                v = q - q[a]
+                t = v @ d
+                cnt = int(np.count_nonzero(np.einsum("ij,ij->i", v, v) - t * t <= tol * tol))
+                if cnt > best:
+                    best, line = cnt, (q[a], d)
+            if best < min_pts:
+                break
+            v = q - line[0]
+            t = v @ line[1]
+            inl = np.einsum("ij,ij->i", v, v) - t * t <= tol * tol
+            c = q[inl].mean(0)
+            u = np.linalg.eigh((q[inl] - c).T @ (q[inl] - c))[1][:, 2]
+            v = q - c
+            t = v @ u
+            inl = np.einsum("ij,ij->i", v, v) - t * t <= tol * tol
+            pos = np.flatnonzero(inl)
+            o = pos[np.argsort(t[pos], kind="stable")]
+            for run in np.split(o, np.flatnonzero(np.diff(t[o]) > link) + 1):
+                if len(run) >= min_pts:
+                    labels[left[run]] = nseg
+                    nseg += 1
+            left = left[~inl]
+    return labels
+
+
+def split_rejected(pts: np.ndarray, comp: np.ndarray, rejected: np.ndarray, cfg, reference: bool = False) -> np.ndarray:
+    """Piece labels (K,) with each ``rejected`` piece's straight segments (``split_lines``)
+    as new pieces, numbered after the existing ones; its other points keep their label.
+    pts (K, 3) the pieces' points, comp (K,) their labels 0..P-1, rejected (P,) bool."""
+    from compute.bolts.candidates import label_groups
+
+    groups = [g for g in label_groups(comp)]
+    todo = [groups[c] for c in np.flatnonzero(rejected) if c < len(groups)]
+    if not todo:
+        return comp
+    rows = np.concatenate(todo)
+    lens = np.array([len(g) for g in todo])
+    end = np.cumsum(lens)
+    start = end - lens
+    sub = np.ascontiguousarray(pts[rows], dtype=np.float64)
+    args = (float(cfg.bar_split_tol_m), int(cfg.min_component_points), float(cfg.bar_link_m),
+            int(cfg.bar_split_max_lines))
+    if reference:
+        lab = split_lines_reference(sub, start, end, *args)
+    else:
+        from compute.bolts.kernel import split_lines
+
+        lab = np.full(len(sub), -1, np.int64)
+        split_lines(sub, start.astype(np.int64), end.astype(np.int64), *args, LINE_HYPOTHESES, lab)
+    out = comp.copy()
+    hit = lab >= 0
+    out[rows[hit]] = int(comp.max()) + 1 + lab[hit]
+    return out
+
+
+def surface_angles_reference(xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray, scale: float) -> np.ndarray:
+    """Angle (deg, (P,)) between each line (centre (P, 3), unit axis (P, 3)) and the surface
+    normal there: the least-variance direction of the processed points xyz (N, 3) within
+    ``scale`` of the centre (nan with fewer than 10). Plain KD-tree loop."""
+    out = np.full(len(centre), np.nan)
+    if len(centre) == 0 or len(xyz) == 0:
+        return out
+    tree = cKDTree(xyz)
+    for i, near in enumerate(tree.query_ball_point(centre, scale)):
+        if len(near) < 10:
+            continue
+        q = xyz[near] - xyz[near].mean(0)
+        n = np.linalg.eigh(q.T @ q)[1][:, 0]
+        out[i] = np.degrees(np.arccos(min(1.0, abs(float(n @ axis[i])))))
+    return out
+
+
+def surface_angles(xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray, scale: float) -> np.ndarray:
+    """``surface_angles_reference`` from one numba pass over the processed points near the
+    centres bucketed in cells of ``scale`` (``kernel.ball_moments``) and a batched eigh."""
+    from compute.bolts.kernel import ball_moments
+    from compute.bolts.roi import _near_cells_mask
+    from compute.neighbours import grid_dims, sorted_cells
+
+    P = len(centre)
+    out = np.full(P, np.nan)
+    if P == 0 or len(xyz) == 0:
+        return out
+    pts = np.ascontiguousarray(xyz[_near_cells_mask(xyz, centre, scale, cell=scale)], dtype=np.float64)
+    if len(pts) == 0:
+        return out
+    lo, dims = grid_dims(pts, scale, parallel=True)
+    g = sorted_cells(pts, scale, lo, dims)
+    count, mean, cov = np.zeros(P, np.int64), np.zeros((P, 3)), np.zeros((P, 3, 3))
+    ball_moments(np.ascontiguousarray(pts[g.order]), g.keys, g.start, g.end, g.lo, g.cell, g.dims,
+                 np.ascontiguousarray(centre, dtype=np.float64), float(scale), count, mean, cov)
+    ok = count >= 10
+    if ok.any():
+        n = np.linalg.eigh(cov[ok])[1][:, :, 0]
+        out[ok] = np.degrees(np.arccos(np.minimum(1.0, np.abs(np.einsum("ij,ij->i", n, axis[ok])))))
+    return out
 
 
 def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg,
@@ -142,13 +280,27 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
     if len(xyz) == 0 or len(full_xyz) == 0:
         z = np.zeros((0, 3))
         zi = np.zeros((0, 2), np.int64)
-        return Pieces(np.zeros(0, np.int64), np.zeros(0, np.int64), z, z, e, e, zi, zi, zi, e.astype(bool))
+        return Pieces(np.zeros(0, np.int64), np.zeros(0, np.int64), z, z, e, e, zi, zi, zi, e.astype(bool), e)
     idx = np.flatnonzero(linearity > np.percentile(linearity, cfg.bar_linearity_percentile))
     comp = radius_components(xyz[idx], cfg.bar_link_m)
     n = int(comp.max()) + 1 if len(comp) else 0
     cnt, centre, axis, length, rms = piece_lines(xyz[idx], comp, n)
+    if cfg.bar_split and n:  # too long or too crooked for a bar: its straight segments instead
+        big = (cnt >= cfg.min_component_points) & (length <= cfg.bar_split_max_length_m)
+        rejected = big & ((length > cfg.bar_max_length_m)
+                          | ((length >= cfg.bar_min_length_m) & (rms > cfg.bar_max_rms_m)))
+        comp = split_rejected(xyz[idx], comp, rejected, cfg)
+        n = int(comp.max()) + 1
+        cnt, centre, axis, length, rms = piece_lines(xyz[idx], comp, n)
     shape_ok = ((cnt >= cfg.min_component_points) & (length >= cfg.bar_min_length_m)
                 & (length <= cfg.bar_max_length_m) & (rms <= cfg.bar_max_rms_m))
+    # a bar stands out of the rock, a wire, a strap or a rock edge lies along it (tested
+    # before the full-resolution counts: it needs only the processed cloud)
+    angle = np.full(n, np.nan)
+    if cfg.bar_max_surface_angle_deg < 90:
+        todo = np.flatnonzero(shape_ok)
+        angle[todo] = surface_angles(xyz, centre[todo], axis[todo], cfg.bar_surface_scale_m)
+        shape_ok &= ~(angle > cfg.bar_max_surface_angle_deg)
     core = np.full((n, 2), -1, np.int64)
     shell = np.full((n, 2), -1, np.int64)
     caps = np.full((n, 2), -1, np.int64)
@@ -167,4 +319,4 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
     keep = shape_ok & (core.sum(1) >= cfg.bar_min_core_points) & (ratio <= cfg.bar_max_shell_ratio)
     # and ends free on one side (its tip): a cable, a wire or a rock edge runs on
     keep &= caps.min(1) <= cfg.bar_max_cap_points
-    return Pieces(idx, comp, centre, axis, length, rms, core, shell, caps, keep)
+    return Pieces(idx, comp, centre, axis, length, rms, core, shell, caps, keep, angle)

@@ -92,7 +92,8 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
-        groups = [bidx[g] for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
+        groups = [bidx[g] for g in label_groups(lab)
+                  if len(g) >= cfg.min_bolt_points and prob[bidx[g]].mean() >= cfg.min_bolt_score]
         rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m in groups], cfg.roof_normal_scale_m)
         for members in groups:
             g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
