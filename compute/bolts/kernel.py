@@ -33,6 +33,30 @@ def mark_blocks(cc, blk, dims, table):
 
 
 @nb.njit(cache=True)
+def _cells_in_box(c0, c1, c2, reach, lo, cell, dims, keys):
+    """Positions (M,) among the sorted occupied cell ``keys`` of the cells (edge ``cell``,
+    grid corner ``lo``, ``dims`` per axis) that meet the cube of half-width ``reach``
+    about (c0, c1, c2), in (a, b, e) order."""
+    a0 = max(int(np.floor((c0 - reach - lo[0]) / cell)), 0)
+    a1 = min(int(np.floor((c0 + reach - lo[0]) / cell)), dims[0] - 1)
+    b0 = max(int(np.floor((c1 - reach - lo[1]) / cell)), 0)
+    b1 = min(int(np.floor((c1 + reach - lo[1]) / cell)), dims[1] - 1)
+    e0 = max(int(np.floor((c2 - reach - lo[2]) / cell)), 0)
+    e1 = min(int(np.floor((c2 + reach - lo[2]) / cell)), dims[2] - 1)
+    out = np.empty(max(a1 - a0 + 1, 0) * max(b1 - b0 + 1, 0) * max(e1 - e0 + 1, 0), np.int64)
+    m = 0
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            for e in range(e0, e1 + 1):
+                key = (a * dims[1] + b) * dims[2] + e
+                j = np.searchsorted(keys, key)
+                if j < keys.shape[0] and keys[j] == key:
+                    out[m] = j
+                    m += 1
+    return out[:m]
+
+
+@nb.njit(cache=True)
 def segment_counts(pts, keys, start, end, lo, cell, dims, centre, axis, length, core_m, sh_in, sh_out,
                    cap_gap, cap_end, core, shell, caps):
     """``prefilter.shell_counts`` over points bucketed in grid cells (``neighbours.CellGrid``
@@ -46,36 +70,24 @@ def segment_counts(pts, keys, start, end, lo, cell, dims, centre, axis, length, 
         half = length[i] / 2
         c0, c1, c2 = centre[i, 0], centre[i, 1], centre[i, 2]
         d0, d1, d2 = axis[i, 0], axis[i, 1], axis[i, 2]
-        a0 = int(np.floor((c0 - R - lo[0]) / cell))
-        a1 = int(np.floor((c0 + R - lo[0]) / cell))
-        b0 = int(np.floor((c1 - R - lo[1]) / cell))
-        b1 = int(np.floor((c1 + R - lo[1]) / cell))
-        e0 = int(np.floor((c2 - R - lo[2]) / cell))
-        e1 = int(np.floor((c2 + R - lo[2]) / cell))
-        for a in range(max(a0, 0), min(a1, dims[0] - 1) + 1):
-            for b in range(max(b0, 0), min(b1, dims[1] - 1) + 1):
-                for e in range(max(e0, 0), min(e1, dims[2] - 1) + 1):
-                    key = (a * dims[1] + b) * dims[2] + e
-                    j = np.searchsorted(keys, key)
-                    if j >= keys.shape[0] or keys[j] != key:
-                        continue
-                    for p in range(start[j], end[j]):
-                        q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
-                        qq = q0 * q0 + q1 * q1 + q2 * q2
-                        if qq > R2:
-                            continue
-                        t = q0 * d0 + q1 * d1 + q2 * d2
-                        r = np.sqrt(max(qq - t * t, 0.0))
-                        hi = 1 if t > 0 else 0
-                        if abs(t) <= half:
-                            if r <= core_m:
-                                core[i, hi] += 1
-                            elif r > sh_in and r <= sh_out:
-                                shell[i, hi] += 1
-                        else:
-                            beyond = abs(t) - half
-                            if r <= core_m and beyond > cap_gap and beyond <= cap_end:
-                                caps[i, hi] += 1
+        for j in _cells_in_box(c0, c1, c2, R, lo, cell, dims, keys):
+            for p in range(start[j], end[j]):
+                q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
+                qq = q0 * q0 + q1 * q1 + q2 * q2
+                if qq > R2:
+                    continue
+                t = q0 * d0 + q1 * d1 + q2 * d2
+                r = np.sqrt(max(qq - t * t, 0.0))
+                hi = 1 if t > 0 else 0
+                if abs(t) <= half:
+                    if r <= core_m:
+                        core[i, hi] += 1
+                    elif r > sh_in and r <= sh_out:
+                        shell[i, hi] += 1
+                else:
+                    beyond = abs(t) - half
+                    if r <= core_m and beyond > cap_gap and beyond <= cap_end:
+                        caps[i, hi] += 1
 
 
 @nb.njit(cache=True)
@@ -167,37 +179,26 @@ def ball_moments(pts, keys, start, end, lo, cell, dims, centre, radius, count, m
     r2 = radius * radius
     for i in range(centre.shape[0]):
         c0, c1, c2 = centre[i, 0], centre[i, 1], centre[i, 2]
-        a0 = max(int(np.floor((c0 - radius - lo[0]) / cell)), 0)
-        a1 = min(int(np.floor((c0 + radius - lo[0]) / cell)), dims[0] - 1)
-        b0 = max(int(np.floor((c1 - radius - lo[1]) / cell)), 0)
-        b1 = min(int(np.floor((c1 + radius - lo[1]) / cell)), dims[1] - 1)
-        e0 = max(int(np.floor((c2 - radius - lo[2]) / cell)), 0)
-        e1 = min(int(np.floor((c2 + radius - lo[2]) / cell)), dims[2] - 1)
+        cells = _cells_in_box(c0, c1, c2, radius, lo, cell, dims, keys)
         for rnd in range(2):
-            for a in range(a0, a1 + 1):
-                for b in range(b0, b1 + 1):
-                    for e in range(e0, e1 + 1):
-                        key = (a * dims[1] + b) * dims[2] + e
-                        j = np.searchsorted(keys, key)
-                        if j >= keys.shape[0] or keys[j] != key:
-                            continue
-                        for p in range(start[j], end[j]):
-                            q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
-                            if q0 * q0 + q1 * q1 + q2 * q2 > r2:
-                                continue
-                            if rnd == 0:
-                                count[i] += 1
-                                mean[i, 0] += pts[p, 0]
-                                mean[i, 1] += pts[p, 1]
-                                mean[i, 2] += pts[p, 2]
-                            else:
-                                d0, d1, d2 = pts[p, 0] - mean[i, 0], pts[p, 1] - mean[i, 1], pts[p, 2] - mean[i, 2]
-                                cov[i, 0, 0] += d0 * d0
-                                cov[i, 0, 1] += d0 * d1
-                                cov[i, 0, 2] += d0 * d2
-                                cov[i, 1, 1] += d1 * d1
-                                cov[i, 1, 2] += d1 * d2
-                                cov[i, 2, 2] += d2 * d2
+            for j in cells:
+                for p in range(start[j], end[j]):
+                    q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
+                    if q0 * q0 + q1 * q1 + q2 * q2 > r2:
+                        continue
+                    if rnd == 0:
+                        count[i] += 1
+                        mean[i, 0] += pts[p, 0]
+                        mean[i, 1] += pts[p, 1]
+                        mean[i, 2] += pts[p, 2]
+                    else:
+                        d0, d1, d2 = pts[p, 0] - mean[i, 0], pts[p, 1] - mean[i, 1], pts[p, 2] - mean[i, 2]
+                        cov[i, 0, 0] += d0 * d0
+                        cov[i, 0, 1] += d0 * d1
+                        cov[i, 0, 2] += d0 * d2
+                        cov[i, 1, 1] += d1 * d1
+                        cov[i, 1, 2] += d1 * d2
+                        cov[i, 2, 2] += d2 * d2
             if rnd == 0 and count[i] > 0:
                 mean[i, 0] /= count[i]
                 mean[i, 1] /= count[i]
