@@ -97,6 +97,21 @@ def _line_hypothesis(k, m):
     return (k * 7919 + 13) % m, (k * 104729 + 7 + m // 2) % m
 
 
+@nb.njit(cache=True, inline="always")
+def _near_line(pts, left, m, c0, c1, c2, d0, d1, d2, tol2, inl, ts):
+    """Mark in inl[:m] the points pts[left[:m]] within sqrt(tol2) of the line through
+    (c0, c1, c2) along unit (d0, d1, d2), their positions along it in ts[:m]; -> count."""
+    cnt = 0
+    for q in range(m):
+        r = left[q]
+        v0, v1, v2 = pts[r, 0] - c0, pts[r, 1] - c1, pts[r, 2] - c2
+        t = v0 * d0 + v1 * d1 + v2 * d2
+        inl[q] = v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2
+        ts[q] = t
+        cnt += inl[q]
+    return cnt
+
+
 @nb.njit(cache=True)
 def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labels):
     """``prefilter.split_lines_reference`` for all pieces at once: pts (K, 3) grouped by
@@ -108,6 +123,8 @@ def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labe
         s0, e0 = start[p], end[p]
         left = np.arange(s0, e0)
         m = e0 - s0
+        inl = np.zeros(m, np.bool_)
+        ts = np.empty(m)
         for _ in range(max_lines):
             if m < min_pts:
                 break
@@ -120,25 +137,14 @@ def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labe
                 if L <= 0.01:
                     continue
                 d0, d1, d2 = d0 / L, d1 / L, d2 / L
-                cnt = 0
-                for q in range(m):
-                    r = left[q]
-                    v0, v1, v2 = pts[r, 0] - pts[i, 0], pts[r, 1] - pts[i, 1], pts[r, 2] - pts[i, 2]
-                    t = v0 * d0 + v1 * d1 + v2 * d2
-                    if v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2:
-                        cnt += 1
+                cnt = _near_line(pts, left, m, pts[i, 0], pts[i, 1], pts[i, 2], d0, d1, d2, tol2, inl, ts)
                 if cnt > best:
                     best, bi, bd0, bd1, bd2 = cnt, i, d0, d1, d2
             if best < min_pts:
                 break
             # refit: centroid and principal direction of the hypothesis' inliers
-            inl = np.zeros(m, np.bool_)
-            for q in range(m):
-                r = left[q]
-                v0, v1, v2 = pts[r, 0] - pts[bi, 0], pts[r, 1] - pts[bi, 1], pts[r, 2] - pts[bi, 2]
-                t = v0 * bd0 + v1 * bd1 + v2 * bd2
-                inl[q] = v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2
-            sel = left[inl]
+            _near_line(pts, left, m, pts[bi, 0], pts[bi, 1], pts[bi, 2], bd0, bd1, bd2, tol2, inl, ts)
+            sel = left[inl[:m]]
             c = np.zeros(3)
             for r in sel:
                 c += pts[r]
@@ -149,14 +155,8 @@ def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labe
                 cov += np.outer(v, v)
             _, vec = np.linalg.eigh(cov)
             u = vec[:, 2].copy()
-            ts = np.empty(m)
-            for q in range(m):
-                r = left[q]
-                v0, v1, v2 = pts[r, 0] - c[0], pts[r, 1] - c[1], pts[r, 2] - c[2]
-                t = v0 * u[0] + v1 * u[1] + v2 * u[2]
-                inl[q] = v0 * v0 + v1 * v1 + v2 * v2 - t * t <= tol2
-                ts[q] = t
-            pos = np.flatnonzero(inl)
+            _near_line(pts, left, m, c[0], c[1], c[2], u[0], u[1], u[2], tol2, inl, ts)
+            pos = np.flatnonzero(inl[:m])
             o = pos[np.argsort(ts[pos], kind="mergesort")]
             g0 = 0
             for g in range(1, o.shape[0] + 1):
@@ -166,7 +166,7 @@ def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labe
                             labels[left[q]] = nseg
                         nseg += 1
                     g0 = g
-            left = left[~inl]
+            left = left[~inl[:m]]
             m = left.shape[0]
     return nseg
 

@@ -112,6 +112,21 @@ def shell_counts(full_tree: cKDTree, full_xyz: np.ndarray, centre: np.ndarray, a
     return (core, shell) if cap_m is None else (core, shell, caps)
 
 
+def _near_cell_grid(xyz: np.ndarray, centre: np.ndarray, reach, cell: float):
+    """The points of xyz (M, 3) in grid cells near the centres (C, 3) (``roi._near_cells_mask``
+    with ``reach``, scalar or (C,)), bucketed in cells of ``cell`` m -> (points (K, 3) in
+    cell order, ``neighbours.CellGrid``) for the kernels, or None when there are none."""
+    from compute.bolts.roi import _near_cells_mask
+    from compute.neighbours import grid_dims, sorted_cells
+
+    pts = np.ascontiguousarray(xyz[_near_cells_mask(xyz, centre, reach, cell=cell)], dtype=np.float64)
+    if len(pts) == 0:
+        return None
+    lo, dims = grid_dims(pts, cell, parallel=True)
+    g = sorted_cells(pts, cell, lo, dims)
+    return np.ascontiguousarray(pts[g.order]), g
+
+
 def shell_counts_grid(full_xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray, length: np.ndarray,
                       core_m: float, shell_m: tuple[float, float], cap_m: tuple[float, float],
                       cell: float = 0.05):
@@ -120,20 +135,16 @@ def shell_counts_grid(full_xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray
     of ``cell`` m (``neighbours.sorted_cells``) and one numba pass per segment visits the
     cells within its reach (``kernel.segment_counts``) -> (core, shell, caps) (P, 2)."""
     from compute.bolts.kernel import segment_counts
-    from compute.bolts.roi import _near_cells_mask
-    from compute.neighbours import grid_dims, sorted_cells
 
     P = len(centre)
     core, shell, caps = (np.zeros((P, 2), np.int64) for _ in range(3))
     if P == 0 or len(full_xyz) == 0:
         return core, shell, caps
-    reach = length / 2 + max(shell_m[1], cap_m[1])
-    pts = np.ascontiguousarray(full_xyz[_near_cells_mask(full_xyz, centre, reach, cell=cell)], dtype=np.float64)
-    if len(pts) == 0:
+    grid = _near_cell_grid(full_xyz, centre, length / 2 + max(shell_m[1], cap_m[1]), cell)
+    if grid is None:
         return core, shell, caps
-    lo, dims = grid_dims(pts, cell, parallel=True)
-    g = sorted_cells(pts, cell, lo, dims)
-    segment_counts(np.ascontiguousarray(pts[g.order]), g.keys, g.start, g.end, g.lo, g.cell, g.dims,
+    pts, g = grid
+    segment_counts(pts, g.keys, g.start, g.end, g.lo, g.cell, g.dims,
                    np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(axis, dtype=np.float64),
                    np.ascontiguousarray(length, dtype=np.float64), float(core_m), float(shell_m[0]),
                    float(shell_m[1]), float(cap_m[0]), float(cap_m[1]), core, shell, caps)
@@ -156,6 +167,11 @@ def split_lines_reference(pts: np.ndarray, start: np.ndarray, end: np.ndarray, t
     The plain loop that ``kernel.split_lines`` is tested against."""
     from compute.bolts.kernel import _line_hypothesis
 
+    def near(q, c, d):  # (mask of points within tol of the line c + t d, their t)
+        v = q - c
+        t = v @ d
+        return np.einsum("ij,ij->i", v, v) - t * t <= tol * tol, t
+
     labels = np.full(len(pts), -1, np.int64)
     nseg = 0
     for s0, e0 in zip(start, end):
@@ -172,21 +188,15 @@ def split_lines_reference(pts: np.ndarray, start: np.ndarray, end: np.ndarray, t
                 if L <= 0.01:
                     continue
                 d = d / L
-                v = q - q[a]
-                t = v @ d
-                cnt = int(np.count_nonzero(np.einsum("ij,ij->i", v, v) - t * t <= tol * tol))
+                cnt = int(np.count_nonzero(near(q, q[a], d)[0]))
                 if cnt > best:
                     best, line = cnt, (q[a], d)
             if best < min_pts:
                 break
-            v = q - line[0]
-            t = v @ line[1]
-            inl = np.einsum("ij,ij->i", v, v) - t * t <= tol * tol
+            inl = near(q, *line)[0]
             c = q[inl].mean(0)
             u = np.linalg.eigh((q[inl] - c).T @ (q[inl] - c))[1][:, 2]
-            v = q - c
-            t = v @ u
-            inl = np.einsum("ij,ij->i", v, v) - t * t <= tol * tol
+            inl, t = near(q, c, u)
             pos = np.flatnonzero(inl)
             o = pos[np.argsort(t[pos], kind="stable")]
             for run in np.split(o, np.flatnonzero(np.diff(t[o]) > link) + 1):
@@ -203,8 +213,8 @@ def split_rejected(pts: np.ndarray, comp: np.ndarray, rejected: np.ndarray, cfg,
     pts (K, 3) the pieces' points, comp (K,) their labels 0..P-1, rejected (P,) bool."""
     from compute.bolts.candidates import label_groups
 
-    groups = [g for g in label_groups(comp)]
-    todo = [groups[c] for c in np.flatnonzero(rejected) if c < len(groups)]
+    groups = label_groups(comp)
+    todo = [groups[c] for c in np.flatnonzero(rejected)]
     if not todo:
         return comp
     rows = np.concatenate(todo)
@@ -248,26 +258,30 @@ def surface_angles(xyz: np.ndarray, centre: np.ndarray, axis: np.ndarray, scale:
     """``surface_angles_reference`` from one numba pass over the processed points near the
     centres bucketed in cells of ``scale`` (``kernel.ball_moments``) and a batched eigh."""
     from compute.bolts.kernel import ball_moments
-    from compute.bolts.roi import _near_cells_mask
-    from compute.neighbours import grid_dims, sorted_cells
 
     P = len(centre)
     out = np.full(P, np.nan)
     if P == 0 or len(xyz) == 0:
         return out
-    pts = np.ascontiguousarray(xyz[_near_cells_mask(xyz, centre, scale, cell=scale)], dtype=np.float64)
-    if len(pts) == 0:
+    grid = _near_cell_grid(xyz, centre, scale, scale)
+    if grid is None:
         return out
-    lo, dims = grid_dims(pts, scale, parallel=True)
-    g = sorted_cells(pts, scale, lo, dims)
+    pts, g = grid
     count, mean, cov = np.zeros(P, np.int64), np.zeros((P, 3)), np.zeros((P, 3, 3))
-    ball_moments(np.ascontiguousarray(pts[g.order]), g.keys, g.start, g.end, g.lo, g.cell, g.dims,
+    ball_moments(pts, g.keys, g.start, g.end, g.lo, g.cell, g.dims,
                  np.ascontiguousarray(centre, dtype=np.float64), float(scale), count, mean, cov)
     ok = count >= 10
     if ok.any():
         n = np.linalg.eigh(cov[ok])[1][:, :, 0]
         out[ok] = np.degrees(np.arccos(np.minimum(1.0, np.abs(np.einsum("ij,ij->i", n, axis[ok])))))
     return out
+
+
+def _shape_ok(cnt: np.ndarray, length: np.ndarray, rms: np.ndarray, cfg) -> np.ndarray:
+    """(P,) bool: a piece of cnt points, extent ``length`` and line RMS ``rms`` (each (P,))
+    is as short and straight as a bar (``cfg``: BoltsConfig)."""
+    return ((cnt >= cfg.min_component_points) & (length >= cfg.bar_min_length_m)
+            & (length <= cfg.bar_max_length_m) & (rms <= cfg.bar_max_rms_m))
 
 
 def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg,
@@ -286,14 +300,12 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
     n = int(comp.max()) + 1 if len(comp) else 0
     cnt, centre, axis, length, rms = piece_lines(xyz[idx], comp, n)
     if cfg.bar_split and n:  # too long or too crooked for a bar: its straight segments instead
-        big = (cnt >= cfg.min_component_points) & (length <= cfg.bar_split_max_length_m)
-        rejected = big & ((length > cfg.bar_max_length_m)
-                          | ((length >= cfg.bar_min_length_m) & (rms > cfg.bar_max_rms_m)))
+        rejected = ((cnt >= cfg.min_component_points) & (length >= cfg.bar_min_length_m)
+                    & (length <= cfg.bar_split_max_length_m) & ~_shape_ok(cnt, length, rms, cfg))
         comp = split_rejected(xyz[idx], comp, rejected, cfg)
         n = int(comp.max()) + 1
         cnt, centre, axis, length, rms = piece_lines(xyz[idx], comp, n)
-    shape_ok = ((cnt >= cfg.min_component_points) & (length >= cfg.bar_min_length_m)
-                & (length <= cfg.bar_max_length_m) & (rms <= cfg.bar_max_rms_m))
+    shape_ok = _shape_ok(cnt, length, rms, cfg)
     # a bar stands out of the rock, a wire, a strap or a rock edge lies along it (tested
     # before the full-resolution counts: it needs only the processed cloud)
     angle = np.full(n, np.nan)
