@@ -92,16 +92,16 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
-        groups = [bidx[g] for g in label_groups(lab)
-                  if len(g) >= cfg.min_bolt_points and prob[bidx[g]].mean() >= cfg.min_bolt_score]
-        rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m in groups], cfg.roof_normal_scale_m)
-        for members in groups:
+        groups = [(bidx[g], float(prob[bidx[g]].mean())) for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
+        groups = [(m, sc) for m, sc in groups if sc >= cfg.min_bolt_score]
+        rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m, _ in groups], cfg.roof_normal_scale_m)
+        for members, score in groups:
             g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
             if g is None or not _valid(g, cfg) or head_cap_points(g, rock, tree) > cfg.head_cap_max_points:
                 continue
             pool_id[members] = len(bolts)
             bolts.append(g)
-            scores.append(float(prob[members].mean()))
+            scores.append(score)
     tm["geometry"] = time.perf_counter() - t0
     return Detection(bolts, scores, pool_id, prob, rois, cidx, tm)
 
