@@ -7,15 +7,13 @@ import numpy as np
 import pytest
 
 from compute.config import BoltsConfig
-from compute.orientation import axial_angle_deg, unit
+from compute.orientation import axial_angle_deg, plane_basis, unit
 
 
 # ---- scene ---------------------------------------------------------------------------------
 def _frame(axis):
     a = unit(np.asarray(axis, float))
-    t = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    t = unit(t)
-    return a, t, np.cross(a, t)
+    return (a, *plane_basis(a))
 
 
 def _cylinder(rng, p0, axis, length, radius, spacing):

@@ -64,8 +64,6 @@ def fisher_sample(rng: np.random.Generator, mean: np.ndarray, kappa: float, n: i
     return local[:, :1] * e1 + local[:, 1:2] * e2 + local[:, 2:3] * mean
 
 
-
-
 def generate_planes(rng: np.random.Generator, fabric, lo: np.ndarray, hi: np.ndarray, keep,
                     bridge_p: float = 0.05) -> JointPlanes:
     """Joints of every set whose ball meets the box [lo, hi] (scene frame, (3,) each).
