@@ -367,6 +367,35 @@ def test_geometry_of_true_bar_points(scene):
         assert abs(g.roof_deviation_deg - dev) < 4.0
 
 
+def test_cylinder_fit_analytic_jacobian_equals_finite_differences():
+    from compute.bolts.geometry import _cylinder_jac, _line_dist, fit_cylinder
+
+    rng = np.random.default_rng(5)
+    axis = unit([0.3, -0.2, 1.0])
+    a, u, v = _frame(axis)
+    # the visible half of a 22 mm bar, 12 cm, with 1.5 mm noise
+    s = rng.uniform(0, 0.12, 60)
+    th = rng.uniform(0, np.pi, 60)
+    pts = np.outer(s, a) + 0.011 * (np.outer(np.cos(th), u) + np.outer(np.sin(th), v))
+    pts += rng.normal(0, 0.0015, pts.shape)
+    d0 = unit(axis + [0.1, 0.05, 0])
+    bu, bv = plane_basis(d0)
+    c0 = pts.mean(0)
+    x = np.array([0.02, -0.03, 0.004, -0.002])
+
+    def res(x):
+        return _line_dist(pts, c0 + x[2] * bu + x[3] * bv, unit(d0 + x[0] * bu + x[1] * bv))
+
+    h = 1e-7
+    num = np.stack([(res(x + h * e) - res(x - h * e)) / (2 * h) for e in np.eye(4)], axis=1)
+    assert np.allclose(_cylinder_jac(pts, x, d0, bu, bv, c0), num, atol=1e-6)
+    # the fitted axis is the same with either Jacobian, and the true one
+    fast = fit_cylinder(pts, 0.011, [d0], c0)
+    plain = fit_cylinder(pts, 0.011, [d0], c0, numeric_jac=True)
+    assert float(axial_angle_deg(fast[1], plain[1])) < 0.05
+    assert float(axial_angle_deg(fast[1], axis)) < 2.0
+
+
 def test_geometry_of_a_short_bolt_in_a_hollow():
     """A bolt whose 9 cm of bar stand inside a 12 cm deep hollow (overbreak) of the roof:
     the rock 0.75 m around lies nearer the drive than the bar, so that side is no guide to

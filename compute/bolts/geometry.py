@@ -52,18 +52,19 @@ def fit_line(pts: np.ndarray, iters: int = 2, keep_m: float = 0.025) -> tuple[np
 
 
 def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
-                 centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 centre: np.ndarray, numeric_jac: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Axis (centre (3,), unit direction (3,)) of a bar of known ``radius`` through pts
     (P, 3): robust least squares of (distance to axis - radius), started from each
     direction in ``inits``; the best fit wins. Short stubs, where PCA is ambiguous,
-    are decided by the known radius."""
+    are decided by the known radius. The residuals' Jacobian is analytic
+    (``_cylinder_jac``); ``numeric_jac`` uses scipy's finite differences instead (the
+    plain reference the test compares with)."""
     from scipy.optimize import least_squares
 
     best = None
     for d0 in inits:
         d0 = unit(d0)
         u, v = plane_basis(d0)
-        # shift the start so the bar surface, not its centre line, holds the points
         c0 = centre
 
         def res(x, d0=d0, u=u, v=v, c0=c0):
@@ -71,11 +72,35 @@ def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
             c = c0 + x[2] * u + x[3] * v
             return _line_dist(pts, c, d) - radius
 
-        sol = least_squares(res, np.zeros(4), loss="soft_l1", f_scale=0.004, max_nfev=200)
+        def jac(x, d0=d0, u=u, v=v, c0=c0):
+            return _cylinder_jac(pts, x, d0, u, v, c0)
+
+        sol = least_squares(res, np.zeros(4), jac="2-point" if numeric_jac else jac,
+                            loss="soft_l1", f_scale=0.004, max_nfev=200)
         if best is None or sol.cost < best[0]:
             x = sol.x
             best = (sol.cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
     return best[1], best[2]
+
+
+def _cylinder_jac(pts: np.ndarray, x: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np.ndarray,
+                  c0: np.ndarray) -> np.ndarray:
+    """(P, 4) derivatives of each point's distance to the line c + t d, with
+    d = unit(d0 + x0 u + x1 v) and c = c0 + x2 u + x3 v, by x0..x3.
+
+    With q = p - c, the foot offset e = q - (q.d) d and n = e / |e|: moving c by dc
+    changes the distance by -n.dc; turning d by dd changes it by -(q.d) n.dd, where
+    dd/dx0 = (u - d (d.u)) / |w| (likewise v) for w = d0 + x0 u + x1 v."""
+    w = d0 + x[0] * u + x[1] * v
+    s = np.linalg.norm(w)
+    d = w / s
+    q = pts - (c0 + x[2] * u + x[3] * v)
+    t = q @ d
+    e = q - np.outer(t, d)
+    n = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+    dd_u = (u - d * (d @ u)) / s
+    dd_v = (v - d * (d @ v)) / s
+    return np.stack([-t * (n @ dd_u), -t * (n @ dd_v), -(n @ u), -(n @ v)], axis=1)
 
 
 def _line_dist(pts: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
