@@ -23,13 +23,15 @@ def cached_model(path: str):
     return load_model(path)
 
 
-def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 64,
+def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 16,
                  seed: int = 0) -> np.ndarray:
     """Bolt probability (U,) per pool point; points in no ROI get 0.
 
     Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``); every
     other ROI point takes the probability of its nearest sample; ROIs that overlap are
-    averaged."""
+    averaged. ``batch`` ROIs per forward pass: each ROI's output does not depend on it
+    (eval mode); 16 takes about half the time of 64 on two cores (the kNN graphs' (batch,
+    N, N) distance matrices stay in cache)."""
     import torch
     from scipy.spatial import cKDTree
 
