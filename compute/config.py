@@ -173,6 +173,10 @@ class BoltsConfig:
     min_exposed_m: float = 0.02  # shorter protrusions are rejected
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
+    # fitted bar radius (free cylinder fit) at least this: bars of 15 mm and more. On validation
+    # drives 1090-1092 true bolts fit 8.3-14.7 mm, a pipe bracket 6.5 mm. No upper bound: a
+    # bar with plate or nut points in it fits fatter (held-out s201: true bolts at 17-80 mm)
+    bar_min_radius_m: float = 0.0075
     head_cap_max_points: int = 2  # processed points on the line 1-10 cm past the head (a bar ends free; chosen on validation seeds)
     label_reach_m: float = 0.02  # processed point -> nearest ROI point label within this
     # bar-piece prefilter (compute/bolts/prefilter.py): one ROI per short, straight, isolated
@@ -231,6 +235,7 @@ class BoltsConfig:
         _check(0 < self.bar_max_surface_angle_deg <= 90, "bolts.bar_max_surface_angle_deg",
                self.bar_max_surface_angle_deg, "0..90 deg (90: off)")
         _check(0.05 <= self.bar_surface_scale_m <= 2, "bolts.bar_surface_scale_m", self.bar_surface_scale_m, "0.05..2 m")
+        _check(0 <= self.bar_min_radius_m <= 0.05, "bolts.bar_min_radius_m", self.bar_min_radius_m, "0..0.05 m")
         _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0..1")
 
 

@@ -363,6 +363,7 @@ def test_geometry_of_true_bar_points(scene):
         assert np.dot(g.axis, axis) > 0  # collar -> into the rock
         assert abs(g.exposed_length_m - exposed) < 0.012
         assert np.linalg.norm(g.collar - collar) < 0.03
+        assert abs(g.radius_m - 0.011) < 0.002  # the 22 mm bar
         dev = float(axial_angle_deg(axis, [0, 0, 1]))
         assert abs(g.roof_deviation_deg - dev) < 4.0
 
@@ -394,6 +395,27 @@ def test_cylinder_fit_analytic_jacobian_equals_finite_differences():
     plain = fit_cylinder(pts, 0.011, [d0], c0, numeric_jac=True)
     assert float(axial_angle_deg(fast[1], plain[1])) < 0.05
     assert float(axial_angle_deg(fast[1], axis)) < 2.0
+
+
+@pytest.mark.parametrize("radius", [0.006, 0.008, 0.011, 0.018])
+def test_free_cylinder_fit_measures_the_bar_radius(radius):
+    from compute.bolts.geometry import fit_line, fit_radius
+    from compute.bolts.stage import _valid
+    from compute.bolts.geometry import BoltGeom
+
+    rng = np.random.default_rng(int(radius * 1e4))
+    axis = unit([0.2, 0.1, 1.0])
+    a, u, v = _frame(axis)
+    s = rng.uniform(0, 0.12, 40)
+    th = rng.uniform(0.2, 0.2 + np.pi, 40)  # the half a scanner sees
+    pts = np.outer(s, a) + radius * (np.outer(np.cos(th), u) + np.outer(np.sin(th), v))
+    pts += rng.normal(0, 0.001, pts.shape)
+    c, d = fit_line(pts)
+    r = fit_radius(pts, c, d)
+    assert abs(r - radius) < 0.0015
+    # the default keeps bars of 15 mm and more
+    g = BoltGeom(c, c, c, d, 0.12, 0.0, d, len(pts), 0.01, r)
+    assert _valid(g, BoltsConfig()) == (radius >= 0.0075)
 
 
 def test_geometry_of_a_short_bolt_in_a_hollow():

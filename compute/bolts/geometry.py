@@ -31,6 +31,7 @@ class BoltGeom:
     surface_normal: np.ndarray  # (3,) unit, into the drive
     point_count: int
     radial_rms_m: float  # RMS distance of bar points from the axis
+    radius_m: float = float("nan")  # bar radius of a free cylinder fit (``fit_radius``)
 
 
 def fit_line(pts: np.ndarray, iters: int = 2, keep_m: float = 0.025) -> tuple[np.ndarray, np.ndarray]:
@@ -81,6 +82,28 @@ def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
             x = sol.x
             best = (sol.cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
     return best[1], best[2]
+
+
+def fit_radius(pts: np.ndarray, centre: np.ndarray, axis: np.ndarray, radius0: float = 0.011) -> float:
+    """Radius (m) of the cylinder best fitting pts (P, 3), its axis free near centre (3,)
+    / axis (3,): robust least squares of (distance to axis - r) over axis and r, from
+    ``radius0``. A scan sees half a bar, so a fixed-radius fit (``fit_cylinder``) cannot
+    tell a 16 mm hanger bar from a 22 mm bolt; this fit can, given ~20 points."""
+    from scipy.optimize import least_squares
+
+    d0 = unit(axis)
+    u, v = plane_basis(d0)
+    c0 = np.asarray(centre, float)
+
+    def res(x):
+        return _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - x[4]
+
+    def jac(x):
+        return np.hstack([_cylinder_jac(pts, x[:4], d0, u, v, c0), -np.ones((len(pts), 1))])
+
+    sol = least_squares(res, np.r_[0.0, 0.0, 0.0, 0.0, radius0], jac=jac, loss="soft_l1", f_scale=0.002,
+                        max_nfev=200)
+    return float(sol.x[4])
 
 
 def _cylinder_jac(pts: np.ndarray, x: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np.ndarray,
@@ -300,6 +323,7 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
         centroid=bar.mean(0), head=head, collar=collar, axis=unit(d), exposed_length_m=exposed,
         roof_deviation_deg=float(axial_angle_deg(d, sn)), surface_normal=unit(sn),
         point_count=len(bar), radial_rms_m=float(np.sqrt(np.mean(_line_dist(bar, c, d) ** 2))),
+        radius_m=fit_radius(bar, c, d, bar_radius or 0.011) if len(bar) >= 6 else float("nan"),
     )
 
 
