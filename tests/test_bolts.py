@@ -368,7 +368,7 @@ def test_geometry_of_true_bar_points(scene):
         assert abs(g.roof_deviation_deg - dev) < 4.0
 
 
-def test_cylinder_fit_analytic_jacobian_equals_finite_differences():
+def test_cylinder_fit_jacobian_and_solver_equal_the_plain_ones():
     from compute.bolts.geometry import _cylinder_jac, _line_dist, fit_cylinder
 
     rng = np.random.default_rng(5)
@@ -392,7 +392,7 @@ def test_cylinder_fit_analytic_jacobian_equals_finite_differences():
     assert np.allclose(_cylinder_jac(pts, x, d0, bu, bv, c0), num, atol=1e-6)
     # the fitted axis is the same with either Jacobian, and the true one
     fast = fit_cylinder(pts, 0.011, [d0], c0)
-    plain = fit_cylinder(pts, 0.011, [d0], c0, numeric_jac=True)
+    plain = fit_cylinder(pts, 0.011, [d0], c0, reference=True)
     assert float(axial_angle_deg(fast[1], plain[1])) < 0.05
     assert float(axial_angle_deg(fast[1], axis)) < 2.0
 
@@ -413,6 +413,7 @@ def test_free_cylinder_fit_measures_the_bar_radius(radius):
     c, d = fit_line(pts)
     r = fit_radius(pts, c, d)
     assert abs(r - radius) < 0.0015
+    assert abs(r - fit_radius(pts, c, d, reference=True)) < 1e-4  # scipy's least_squares
     # the default keeps bars of 15 mm and more
     g = BoltGeom(c, c, c, d, 0.12, 0.0, d, len(pts), 0.01, r)
     assert _valid(g, BoltsConfig()) == (radius >= 0.0075)

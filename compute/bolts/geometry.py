@@ -53,57 +53,102 @@ def fit_line(pts: np.ndarray, iters: int = 2, keep_m: float = 0.025) -> tuple[np
 
 
 def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
-                 centre: np.ndarray, numeric_jac: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                 centre: np.ndarray, reference: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Axis (centre (3,), unit direction (3,)) of a bar of known ``radius`` through pts
-    (P, 3): robust least squares of (distance to axis - radius), started from each
-    direction in ``inits``; the best fit wins. Short stubs, where PCA is ambiguous,
-    are decided by the known radius. The residuals' Jacobian is analytic
-    (``_cylinder_jac``); ``numeric_jac`` uses scipy's finite differences instead (the
-    plain reference the test compares with)."""
-    from scipy.optimize import least_squares
-
+    (P, 3): robust (soft L1, 4 mm) least squares of (distance to axis - radius), started
+    from each direction in ``inits``; the lowest cost wins. Short stubs, where PCA is
+    ambiguous, are decided by the known radius. Solved by ``_soft_l1_lm`` with the analytic
+    Jacobian; ``reference``: scipy's ``least_squares`` with finite differences (the plain
+    path the test compares with)."""
     best = None
     for d0 in inits:
         d0 = unit(d0)
         u, v = plane_basis(d0)
         c0 = centre
 
-        def res(x, d0=d0, u=u, v=v, c0=c0):
-            d = unit(d0 + x[0] * u + x[1] * v)
-            c = c0 + x[2] * u + x[3] * v
-            return _line_dist(pts, c, d) - radius
+        def fun(x, d0=d0, u=u, v=v, c0=c0):
+            r = _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - radius
+            return r, (None if reference else _cylinder_jac(pts, x, d0, u, v, c0))
 
-        def jac(x, d0=d0, u=u, v=v, c0=c0):
-            return _cylinder_jac(pts, x, d0, u, v, c0)
-
-        sol = least_squares(res, np.zeros(4), jac="2-point" if numeric_jac else jac,
-                            loss="soft_l1", f_scale=0.004, max_nfev=200)
-        if best is None or sol.cost < best[0]:
-            x = sol.x
-            best = (sol.cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
+        x, cost = _solve(fun, np.zeros(4), 0.004, reference)
+        if best is None or cost < best[0]:
+            best = (cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
     return best[1], best[2]
 
 
-def fit_radius(pts: np.ndarray, centre: np.ndarray, axis: np.ndarray, radius0: float = 0.011) -> float:
+def fit_radius(pts: np.ndarray, centre: np.ndarray, axis: np.ndarray, radius0: float = 0.011,
+               reference: bool = False) -> float:
     """Radius (m) of the cylinder best fitting pts (P, 3), its axis free near centre (3,)
-    / axis (3,): robust least squares of (distance to axis - r) over axis and r, from
-    ``radius0``. A scan sees half a bar, so a fixed-radius fit (``fit_cylinder``) cannot
-    tell a 16 mm hanger bar from a 22 mm bolt; this fit can, given ~20 points."""
-    from scipy.optimize import least_squares
-
+    / axis (3,): robust (soft L1, 2 mm) least squares of (distance to axis - r) over axis
+    and r, from ``radius0``. A scan sees half a bar, so a fixed-radius fit
+    (``fit_cylinder``) cannot tell a 16 mm hanger bar from a 22 mm bolt; this fit can,
+    given ~20 points. ``reference`` as in ``fit_cylinder``."""
     d0 = unit(axis)
     u, v = plane_basis(d0)
     c0 = np.asarray(centre, float)
 
-    def res(x):
-        return _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - x[4]
+    def fun(x):
+        r = _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - x[4]
+        return r, (None if reference else np.hstack([_cylinder_jac(pts, x[:4], d0, u, v, c0),
+                                                     -np.ones((len(pts), 1))]))
 
-    def jac(x):
-        return np.hstack([_cylinder_jac(pts, x[:4], d0, u, v, c0), -np.ones((len(pts), 1))])
+    x, _ = _solve(fun, np.r_[0.0, 0.0, 0.0, 0.0, radius0], 0.002, reference)
+    return float(x[4])
 
-    sol = least_squares(res, np.r_[0.0, 0.0, 0.0, 0.0, radius0], jac=jac, loss="soft_l1", f_scale=0.002,
-                        max_nfev=200)
-    return float(sol.x[4])
+
+def _solve(fun, x0: np.ndarray, f_scale: float, reference: bool) -> tuple[np.ndarray, float]:
+    """Minimise the soft-L1 cost of the residuals of ``fun(x) -> (r (P,), J (P, K) or None)``
+    -> (x (K,), cost), with ``_soft_l1_lm`` or, for ``reference``, scipy's least_squares."""
+    if not reference:
+        return _soft_l1_lm(fun, x0, f_scale)
+    from scipy.optimize import least_squares
+
+    sol = least_squares(lambda x: fun(x)[0], x0, loss="soft_l1", f_scale=f_scale, max_nfev=200)
+    return sol.x, float(sol.cost)
+
+
+def _soft_l1_cost(r: np.ndarray, f_scale: float) -> float:
+    """scipy's soft-L1 cost: 0.5 sum f^2 rho((r / f)^2), rho(z) = 2 (sqrt(1 + z) - 1)."""
+    return float(f_scale * f_scale * np.sum(np.sqrt(1.0 + (r / f_scale) ** 2) - 1.0))
+
+
+def _soft_l1_lm(fun, x0: np.ndarray, f_scale: float, max_iter: int = 100,
+                tol: float = 1e-10) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt on iteratively reweighted residuals for the soft-L1 cost of
+    ``fun(x) -> (r (P,), J (P, K))``: each step solves (J'WJ + lam diag) dx = -J'Wr with
+    W = 1 / sqrt(1 + (r / f)^2), taken only when the cost falls -> (x (K,), cost). A few
+    parameters and tens of points: a fraction of scipy's per-call overhead."""
+    x = np.asarray(x0, float).copy()
+    r, J = fun(x)
+    cost = _soft_l1_cost(r, f_scale)
+    lam = 1e-3
+    for _ in range(max_iter):
+        w = 1.0 / np.sqrt(1.0 + (r / f_scale) ** 2)
+        JW = J * w[:, None]
+        A = J.T @ JW
+        g = JW.T @ r
+        dA = np.diag(A).copy()
+        dA[dA <= 0] = 1e-12
+        while True:
+            try:
+                dx = np.linalg.solve(A + lam * np.diag(dA), -g)
+            except np.linalg.LinAlgError:
+                dx = None
+            if dx is not None:
+                xn = x + dx
+                rn, Jn = fun(xn)
+                cn = _soft_l1_cost(rn, f_scale)
+                if cn <= cost:
+                    break
+            lam *= 10.0
+            if lam > 1e12:
+                return x, cost
+        done = np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol) or cost - cn <= 1e-15 + 1e-12 * cost
+        x, r, J, cost = xn, rn, Jn, cn
+        lam = max(lam * 0.3, 1e-9)
+        if done:
+            break
+    return x, cost
 
 
 def _cylinder_jac(pts: np.ndarray, x: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np.ndarray,
