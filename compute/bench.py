@@ -190,8 +190,9 @@ def bench_bolt_rows(ctx) -> list[dict]:
             full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
             d = bench_prepared(ctx.xyz, ctx.curvature, full, methods, linearity=ctx.linearity)
             m = d[methods[0]]
-            out.append({"name": f"bolts ({methods[0]})", "seconds": m["seconds"], "rois": m["rois"],
-                        "bolts": m["bolts"], "model_load_s": d.get("model_load_s")})
+            out.append({"name": f"bolts ({methods[0]})", "seconds": m["seconds"], "cpu_seconds": m["cpu_seconds"],
+                        "steps_s": m["timings"], "rois": m["rois"], "bolts": m["bolts"],
+                        "model_load_s": d.get("model_load_s")})
         except Exception as e:  # weights not trained yet, etc.: say so, keep benchmarking
             out.append({"name": f"bolts ({methods[0]})", "note": f"not available: {type(e).__name__}: {e}"})
     return out
