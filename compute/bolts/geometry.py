@@ -67,12 +67,12 @@ def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
         c0 = centre
 
         def fun(x, d0=d0, u=u, v=v, c0=c0):
-            r = _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - radius
+            r = _line_dist(pts, *_axis_of(x, c0, d0, u, v)) - radius
             return r, (None if reference else _cylinder_jac(pts, x, d0, u, v, c0))
 
         x, cost = _solve(fun, np.zeros(4), 0.004, reference)
         if best is None or cost < best[0]:
-            best = (cost, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v))
+            best = (cost, *_axis_of(x, c0, d0, u, v))
     return best[1], best[2]
 
 
@@ -88,12 +88,18 @@ def fit_radius(pts: np.ndarray, centre: np.ndarray, axis: np.ndarray, radius0: f
     c0 = np.asarray(centre, float)
 
     def fun(x):
-        r = _line_dist(pts, c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)) - x[4]
+        r = _line_dist(pts, *_axis_of(x, c0, d0, u, v)) - x[4]
         return r, (None if reference else np.hstack([_cylinder_jac(pts, x[:4], d0, u, v, c0),
                                                      -np.ones((len(pts), 1))]))
 
     x, _ = _solve(fun, np.r_[0.0, 0.0, 0.0, 0.0, radius0], 0.002, reference)
     return float(x[4])
+
+
+def _axis_of(x: np.ndarray, c0: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np.ndarray):
+    """The axis (point (3,), unit direction (3,)) of the fit parameters x[:4]: the start
+    c0 / d0 moved by x2 u + x3 v and turned by x0 u + x1 v (u, v span the plane normal to d0)."""
+    return c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)
 
 
 def _solve(fun, x0: np.ndarray, f_scale: float, reference: bool) -> tuple[np.ndarray, float]:

@@ -69,7 +69,7 @@ def segment(rois: RoiSet, cfg) -> np.ndarray:
 def _valid(g: BoltGeom, cfg) -> bool:
     return (cfg.min_exposed_m <= g.exposed_length_m <= cfg.max_exposed_m
             and g.radial_rms_m <= cfg.max_radial_rms_m
-            and not g.radius_m < cfg.bar_min_radius_m)
+            and not g.radius_m < cfg.bar_min_radius_m)  # nan (too few points to fit): not tested
 
 
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
