@@ -131,6 +131,7 @@ class JointPlanesConfig:
     merge_angle_deg: float = 5.0  # coplanar fragments: normals within this ...
     merge_dist_m: float = 0.05  # ... each centroid within this of the other's plane ...
     merge_gap_m: float = 0.06  # ... and point sets closer than this are one plane
+    seam_spacing_factor: float = 2.5  # a plane's points parted by more than this x spacing are separate exposures (0: off)
     outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
     min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
     passes: int = 2  # plane extraction passes; later ones grow about the planes' set means

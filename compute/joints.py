@@ -447,6 +447,34 @@ def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: in
     return out
 
 
+def split_at_seams(p: np.ndarray, fit: PlaneFit, link_m: float, min_points: int) -> list[PlaneFit]:
+    """One plane per exposure: the fit's points (indices into p (M, 3)) linked within
+    ``link_m``; every piece of ``min_points`` or more becomes a plane of its own (refitted),
+    the smaller pieces join the nearest of those. Exposures of one joint that a strip of
+    broken rock or a shadow parts by more than ``link_m`` are separate faces, though the
+    components (at the support radius) and the coplanar merge join them."""
+    from scipy.spatial import cKDTree
+
+    if len(fit.idx) < 2 * min_points:  # no room for two exposures
+        return [fit]
+    lab = components(p[fit.idx], link_m)
+    sizes = np.bincount(lab)
+    big = np.flatnonzero(sizes >= min_points)
+    if len(big) <= 1:
+        return [fit]
+    is_big = np.isin(lab, big)
+    if not is_big.all():  # small pieces: to the nearest big one
+        _, j = cKDTree(p[fit.idx[is_big]]).query(p[fit.idx[~is_big]], k=1)
+        lab = lab.copy()
+        lab[~is_big] = lab[is_big][j]
+    out = []
+    for b in big:
+        idx = fit.idx[lab == b]
+        c, n, rms = fit_plane(p[idx])
+        out.append(PlaneFit(idx=idx, centroid=c, normal=n, rms=rms))
+    return out
+
+
 def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_points: int,
                spacing: float, pn: np.ndarray | None = None, sigma: float | None = None,
                outline: bool = True) -> list[PlaneFit]:
@@ -478,6 +506,8 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
                 continue
             fits.append(PlaneFit(idx=idx, centroid=cen, normal=n, rms=rms))
     fits = _merge_coplanar(p, fits, cfg.merge_angle_deg, cfg.merge_dist_m, cfg.merge_gap_m, max_rms)
+    if cfg.seam_spacing_factor > 0:
+        fits = [g for f in fits for g in split_at_seams(p, f, cfg.seam_spacing_factor * spacing, min_points)]
     out = []
     for f in fits:
         e1, e2 = ori.plane_basis(f.normal)

@@ -392,3 +392,26 @@ def test_cell_purity_equals_a_plain_count_per_cell(spread):
         k = (int(np.floor((p[i] - c) @ e1 / cell)), int(np.floor((p[i] - c) @ e2 / cell)))
         want.append(is_in[cells[k]].mean())
     assert np.allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_split_at_seams_parts_exposures_of_one_joint_and_keeps_a_face_whole():
+    """Two coplanar 1 m faces 8 cm apart (a strip of broken rock between) are two planes
+    at a 2.5 cm link; a face with 1.5 cm gaps in it stays one, and small pieces beside a
+    face join it."""
+    from compute.joints import PlaneFit, fit_plane, split_at_seams
+
+    rng = np.random.default_rng(6)
+    g = np.arange(0, 1.0, 0.01)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    face = np.c_[u, v, rng.normal(0, 0.001, u.size)]
+    two = np.concatenate([face, face + [1.08, 0, 0]])
+    c, nrm, rms = fit_plane(two)
+    out = split_at_seams(two, PlaneFit(np.arange(len(two)), c, nrm, rms), 0.025, 200)
+    assert sorted(len(f.idx) for f in out) == [len(face), len(face)]
+    assert all(abs(f.centroid[0] - x) < 0.01 for f, x in zip(sorted(out, key=lambda f: f.centroid[0]), (0.495, 1.575)))
+    gappy = face[(np.floor(u / 0.25) % 2 == 0) | (u % 0.25 < 0.235)]  # 1.5 cm gaps every 25 cm
+    scrap = np.c_[rng.uniform(1.03, 1.05, 20), rng.uniform(0, 0.1, 20), np.zeros(20)]  # 20 points 4 cm off
+    pts = np.concatenate([gappy, scrap])
+    c, nrm, rms = fit_plane(pts)
+    out = split_at_seams(pts, PlaneFit(np.arange(len(pts)), c, nrm, rms), 0.025, 200)
+    assert len(out) == 1 and len(out[0].idx) == len(pts)
