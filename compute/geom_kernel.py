@@ -307,3 +307,29 @@ def keep_by_voxel(xyz, inv, keep_voxel, chunks):
                 out[t, 2] = xyz[i, 2]
                 t += 1
     return out
+
+
+@nb.njit(cache=True)
+def plane_hypothesis_counts(p, n, hyp, ev, inlier, cos_min, out):
+    """Per hypothesis j (a point p[hyp[j]] (N, 3) and its unit normal n[hyp[j]]): how many
+    of the points p[ev] lie within ``inlier`` of its plane with normals within acos(cos_min)
+    of it -> out (H,) int64. Serial: it runs in the forked joint-plane workers."""
+    for j in range(len(hyp)):
+        a = hyp[j]
+        n0, n1, n2 = n[a, 0], n[a, 1], n[a, 2]
+        off = n0 * p[a, 0] + n1 * p[a, 1] + n2 * p[a, 2]
+        c = 0
+        for e in ev:
+            if (abs(n0 * p[e, 0] + n1 * p[e, 1] + n2 * p[e, 2] - off) <= inlier
+                    and abs(n0 * n[e, 0] + n1 * n[e, 1] + n2 * n[e, 2]) >= cos_min):
+                c += 1
+        out[j] = c
+
+
+@nb.njit(cache=True)
+def plane_inlier_mask(p, n, c, m, inlier, cos_min, out):
+    """out[i] (N,) bool: point p[i] (N, 3) within ``inlier`` of the plane through c (3,)
+    with unit normal m (3,), and its normal n[i] within acos(cos_min) of m. Serial."""
+    for i in range(len(p)):
+        out[i] = (abs((p[i, 0] - c[0]) * m[0] + (p[i, 1] - c[1]) * m[1] + (p[i, 2] - c[2]) * m[2]) <= inlier
+                  and abs(n[i, 0] * m[0] + n[i, 1] * m[1] + n[i, 2] * m[2]) >= cos_min)

@@ -391,6 +391,43 @@ def cell_purity(p: np.ndarray, inl: np.ndarray, c: np.ndarray, n: np.ndarray, ce
     return out_share[inl]
 
 
+def hypothesis_counts_reference(p: np.ndarray, n: np.ndarray, hyp: np.ndarray, ev: np.ndarray,
+                                inlier: float, cos_min: float) -> np.ndarray:
+    """Per hypothesis (point p[hyp[j]] (N, 3), unit normal n[hyp[j]]): the points p[ev]
+    within ``inlier`` m of its plane whose normals are within acos(cos_min) of it -> (H,)
+    counts. The plain numpy version of ``geom_kernel.plane_hypothesis_counts``."""
+    nh = n[hyp]
+    d = np.abs(nh @ p[ev].T - np.einsum("hk,hk->h", nh, p[hyp])[:, None])
+    return ((d <= inlier) & (np.abs(nh @ n[ev].T) >= cos_min)).sum(axis=1)
+
+
+def hypothesis_counts(p, n, hyp, ev, inlier, cos_min) -> np.ndarray:
+    """``hypothesis_counts_reference`` in one serial numba pass (no (H, E) temporaries)."""
+    from compute.geom_kernel import plane_hypothesis_counts
+
+    out = np.zeros(len(hyp), np.int64)
+    plane_hypothesis_counts(np.ascontiguousarray(p), np.ascontiguousarray(n), np.asarray(hyp, np.int64),
+                            np.asarray(ev, np.int64), float(inlier), float(cos_min), out)
+    return out
+
+
+def plane_inliers_reference(p: np.ndarray, n: np.ndarray, c: np.ndarray, m: np.ndarray,
+                            inlier: float, cos_min: float) -> np.ndarray:
+    """(N,) bool: points p (N, 3) within ``inlier`` m of the plane (c (3,), unit normal m)
+    with normals n (N, 3) within acos(cos_min) of m. Plain numpy."""
+    return (np.abs((p - c) @ m) <= inlier) & (np.abs(n @ m) >= cos_min)
+
+
+def plane_inliers(p, n, c, m, inlier, cos_min) -> np.ndarray:
+    """``plane_inliers_reference`` in one serial numba pass."""
+    from compute.geom_kernel import plane_inlier_mask
+
+    out = np.empty(len(p), dtype=np.bool_)
+    plane_inlier_mask(np.ascontiguousarray(p), np.ascontiguousarray(n), np.asarray(c, np.float64),
+                      np.asarray(m, np.float64), float(inlier), float(cos_min), out)
+    return out
+
+
 def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: int, inlier_m: float,
                     angle_deg: float, max_rms_m: float, max_planes: int = 30,
                     hypotheses: int = 48, seed: int = 0, eval_points: int = 4000,
@@ -416,14 +453,11 @@ def split_component(q: np.ndarray, qn: np.ndarray, link_r: float, min_points: in
         pr, nr = q[rest], qn[rest]
         h = rng.choice(len(rest), min(hypotheses, len(rest)), replace=False)
         # score the hypotheses on at most eval_points of the rest (scaled counts)
-        ev = rng.choice(len(rest), eval_points, replace=False) if len(rest) > eval_points else slice(None)
-        pe, ne = pr[ev], nr[ev]
-        d = np.abs(nr[h] @ pe.T - np.einsum("hk,hk->h", nr[h], pr[h])[:, None])
-        ok = (d <= inlier_m) & (np.abs(nr[h] @ ne.T) >= cos_a)
-        best = h[int(np.argmax(ok.sum(axis=1)))]
+        ev = rng.choice(len(rest), eval_points, replace=False) if len(rest) > eval_points else np.arange(len(rest))
+        best = h[int(np.argmax(hypothesis_counts(pr, nr, h, ev, inlier_m, cos_a)))]
         c, n = pr[best], nr[best]
         for _ in range(3):  # inliers of the plane, then refit by least squares on them
-            inl = np.flatnonzero((np.abs((pr - c) @ n) <= inlier_m) & (np.abs(nr @ n) >= cos_a))
+            inl = np.flatnonzero(plane_inliers(pr, nr, c, n, inlier_m, cos_a))
             if len(inl) < min_points:
                 break
             c, n, _ = fit_plane(pr[inl])

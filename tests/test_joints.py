@@ -415,3 +415,20 @@ def test_split_at_seams_parts_exposures_of_one_joint_and_keeps_a_face_whole():
     c, nrm, rms = fit_plane(pts)
     out = split_at_seams(pts, PlaneFit(np.arange(len(pts)), c, nrm, rms), 0.025, 200)
     assert len(out) == 1 and len(out[0].idx) == len(pts)
+
+
+def test_plane_hypothesis_and_inlier_kernels_equal_their_references():
+    from compute.joints import (hypothesis_counts, hypothesis_counts_reference, plane_inliers,
+                                plane_inliers_reference)
+
+    rng = np.random.default_rng(8)
+    p = rng.uniform(-1, 1, (5000, 3)) * [1, 1, 0.02]  # a rough slab: many points near z = 0
+    n = ori.unit(np.c_[rng.normal(0, 0.2, (5000, 2)), np.ones(5000)] * rng.choice([-1, 1], (5000, 1)))
+    hyp, ev = rng.choice(5000, 48, replace=False), rng.choice(5000, 4000, replace=False)
+    ref = hypothesis_counts_reference(p, n, hyp, ev, 0.008, np.cos(np.radians(20)))
+    assert ref.min() > 0 and ref.max() < 4000
+    assert np.array_equal(hypothesis_counts(p, n, hyp, ev, 0.008, np.cos(np.radians(20))), ref)
+    c, m = p[hyp[0]], ori.unit(np.array([0.05, -0.02, 1.0]))
+    ref = plane_inliers_reference(p, n, c, m, 0.008, np.cos(np.radians(20)))
+    assert 0 < ref.sum() < len(p)
+    assert np.array_equal(plane_inliers(p, n, c, m, 0.008, np.cos(np.radians(20))), ref)
