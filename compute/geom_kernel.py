@@ -333,3 +333,37 @@ def plane_inlier_mask(p, n, c, m, inlier, cos_min, out):
     for i in range(len(p)):
         out[i] = (abs((p[i, 0] - c[0]) * m[0] + (p[i, 1] - c[1]) * m[1] + (p[i, 2] - c[2]) * m[2]) <= inlier
                   and abs(n[i, 0] * m[0] + n[i, 1] * m[1] + n[i, 2] * m[2]) >= cos_min)
+
+
+@nb.njit(cache=True)
+def plane_moments(p):
+    """Centroid (3,) and biased covariance (3, 3) of points p (M, 3), M > 0. Serial."""
+    m = len(p)
+    c = np.zeros(3)
+    for i in range(m):
+        for a in range(3):
+            c[a] += p[i, a]
+    c /= m
+    cov = np.zeros((3, 3))
+    for i in range(m):
+        d0, d1, d2 = p[i, 0] - c[0], p[i, 1] - c[1], p[i, 2] - c[2]
+        cov[0, 0] += d0 * d0
+        cov[0, 1] += d0 * d1
+        cov[0, 2] += d0 * d2
+        cov[1, 1] += d1 * d1
+        cov[1, 2] += d1 * d2
+        cov[2, 2] += d2 * d2
+    cov[1, 0], cov[2, 0], cov[2, 1] = cov[0, 1], cov[0, 2], cov[1, 2]
+    return c, cov / m
+
+
+@nb.njit(cache=True)
+def plane_fit(p):
+    """Least-squares plane of points p (M, 3), M > 0: centroid (3,), unit normal (3,) (the
+    covariance's least eigenvector, upward) and rms residual (m). Serial."""
+    c, cov = plane_moments(p)
+    w, v = np.linalg.eigh(cov)
+    n = v[:, 0].copy()
+    if n[2] < 0.0:
+        n = -n
+    return c, n, np.sqrt(max(w[0], 0.0))

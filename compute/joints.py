@@ -186,12 +186,21 @@ class PlaneFit:
     extent: float = 0.0
 
 
-def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+def fit_plane_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Least-squares plane of points (M, 3) -> (centroid, upward unit normal, rms residual m)."""
     c = p.mean(axis=0)
     d = p - c
     w, v = np.linalg.eigh(d.T @ d / len(p))  # the biased covariance (np.cov is ~2x slower)
     return c, ori.upward(v[:, 0]), float(np.sqrt(max(w[0], 0.0)))
+
+
+def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """``fit_plane_reference`` with the moments in one numba pass (the plane stage fits
+    ~17 000 planes on s201, mostly small, where numpy's per-call overhead dominated)."""
+    from compute.geom_kernel import plane_fit
+
+    c, n, rms = plane_fit(np.ascontiguousarray(p, dtype=np.float64))
+    return c, n, float(rms)
 
 
 def bow(uv: np.ndarray, h: np.ndarray) -> float:

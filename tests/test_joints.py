@@ -432,3 +432,16 @@ def test_plane_hypothesis_and_inlier_kernels_equal_their_references():
     ref = plane_inliers_reference(p, n, c, m, 0.008, np.cos(np.radians(20)))
     assert 0 < ref.sum() < len(p)
     assert np.array_equal(plane_inliers(p, n, c, m, 0.008, np.cos(np.radians(20))), ref)
+
+
+def test_fit_plane_equals_its_reference():
+    from compute.joints import fit_plane, fit_plane_reference
+
+    rng = np.random.default_rng(9)
+    for m, tilt in [(3, 0.0), (40, 0.3), (5000, -2.0)]:
+        p = rng.normal(size=(m, 3)) * [1.0, 0.6, 0.01]
+        p[:, 2] += tilt * p[:, 0]
+        p += [402310.0, 7005120.0, -1240.0]  # mine-grid magnitudes: centring keeps precision
+        (c, n, rms), (cr, nr, rmsr) = fit_plane(p), fit_plane_reference(p)
+        assert np.allclose(c, cr, rtol=0, atol=1e-9) and n[2] >= 0
+        assert np.allclose(n, nr, rtol=0, atol=1e-9) and rms == pytest.approx(rmsr, rel=1e-9, abs=1e-12)
