@@ -202,8 +202,13 @@ def _read_e57(path: Path):
 
 # ---- the stage ---------------------------------------------------------------------------
 def local_origin(xyz: np.ndarray, round_m: float) -> np.ndarray:
-    """Local-frame origin: the per-axis minimum rounded down to ``round_m`` (3,) float64."""
-    return np.floor(xyz.min(axis=0) / round_m) * round_m
+    """Local-frame origin: the per-axis minimum rounded down to ``round_m`` (3,) float64.
+    xyz (N, 3), N > 0; a large contiguous cloud takes one parallel numba pass
+    (``neighbours.grid_dims``: 20 M points ~0.2 s against ~1.6 s for ``min(axis=0)``)."""
+    from compute.neighbours import grid_dims
+
+    lo, _ = grid_dims(xyz, 1.0, parallel=len(xyz) >= 1_000_000)
+    return np.floor(lo / round_m) * round_m
 
 
 def read_stage(ctx, cfg) -> None:
