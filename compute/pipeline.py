@@ -94,6 +94,35 @@ def default_config():
     return PipelineConfig()
 
 
+# modules a later stage imports that take seconds to import (fast_hdbscan pulls in sklearn
+# and scipy.stats, ~3 s here): imported in a background thread while the read stage, which
+# is file I/O on one core, runs (stage config field -> module)
+PREFETCH = {"joint_sets": "fast_hdbscan"}
+
+
+def _prefetch_imports(cfg):
+    """Start importing ``PREFETCH``'s modules of the enabled stages in a daemon thread ->
+    the thread (None: nothing to import); an import error is left to the stage that needs
+    the module. ``run_pipeline`` joins it before that stage, so the imports are done
+    before anything forks (the joint-plane workers)."""
+    import threading
+
+    names = [m for stage, m in PREFETCH.items() if getattr(getattr(cfg, stage, None), "enabled", True)]
+
+    def work():
+        for m in names:
+            try:
+                importlib.import_module(m)
+            except Exception:  # the stage reports it
+                pass
+
+    if not names:
+        return None
+    t = threading.Thread(target=work, name="rocksupport-prefetch", daemon=True)
+    t.start()
+    return t
+
+
 def run_pipeline(
     scan: str | Path,
     out_dir: str | Path | None,
@@ -111,6 +140,7 @@ def run_pipeline(
         cancel=cancel or (lambda: False),
     )
     ctx.result = Result(input=InputInfo(path=str(scan), points_raw=0))
+    prefetch = _prefetch_imports(cfg)
     t_all = time.perf_counter()
     for name, target, cfg_name in STAGES:
         stage_cfg = getattr(cfg, cfg_name, None)
@@ -121,6 +151,8 @@ def run_pipeline(
         ctx.check_cancel()
         ctx.progress(name, 0.0, "start")
         t0 = time.perf_counter()
+        if prefetch is not None and name in PREFETCH:
+            prefetch.join()
         _resolve(target)(ctx, stage_cfg)
         ctx.result.timings_s[name] = round(time.perf_counter() - t0, 4)
         ctx.progress(name, 1.0, "done")

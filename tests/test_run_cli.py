@@ -95,3 +95,17 @@ def test_same_scan_same_results(tmp_path, run_out):
         docs.append(d)
     assert docs[0] == docs[1]
     assert (tmp_path / "o0" / "points.ply").read_bytes() == (tmp_path / "o1" / "points.ply").read_bytes()
+
+
+def test_slow_imports_are_prefetched_only_for_enabled_stages():
+    import sys
+
+    from compute.pipeline import PREFETCH, _prefetch_imports, default_config
+
+    cfg = default_config()
+    t = _prefetch_imports(cfg)
+    assert t is not None and t.daemon
+    t.join(timeout=120)
+    assert all(m in sys.modules for m in PREFETCH.values())
+    cfg.joint_sets.enabled = False
+    assert _prefetch_imports(cfg) is None
