@@ -152,6 +152,8 @@ class JointPlanesConfig:
         _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
         _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
+        _check(self.seam_spacing_factor == 0 or 1 <= self.seam_spacing_factor <= 20,
+               "joint_planes.seam_spacing_factor", self.seam_spacing_factor, "0 (off) or 1..20")
         _check(self.parallel_min_points >= 0, "joint_planes.parallel_min_points", self.parallel_min_points, ">= 0")
 
 
