@@ -44,20 +44,48 @@ def grid_union(data, order, keys, start, end, key3, dims, r2):
     """Union-find over points closer than sqrt(r2): data (N, 3) sorted by cell, cells of
     edge r with sorted keys (C,), point ranges start/end (C,), integer coords key3 (C, 3).
     Returns labels (N,) in the original order (``order`` maps sorted -> original), numbered
-    0.. by the lowest original index of each component."""
+    0.. by the lowest original index of each component.
+
+    First every cell with itself; a cell whose points then form one component needs only
+    one link to a neighbouring cell of one component (on a dense surface nearly all cells),
+    so that pair stops at its first close pair, or is skipped when the two are joined."""
     n = len(data)
     parent = np.arange(n)
     cells = np.empty(27, np.int64)
-    for c in range(len(keys)):
-        # each pair of cells once (and a cell with itself): neighbours with key >= own
-        m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, keys[c], cells)
+    nc = len(keys)
+    for c in range(nc):  # each cell with itself
+        for a in range(start[c], end[c]):
+            ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
+            for b in range(a + 1, end[c]):
+                dx = data[b, 0] - ax
+                dy = data[b, 1] - ay
+                dz = data[b, 2] - az
+                if dx * dx + dy * dy + dz * dz <= r2:
+                    ra = _root(parent, a)
+                    rb = _root(parent, b)
+                    if ra != rb:
+                        parent[max(ra, rb)] = min(ra, rb)
+    whole = np.zeros(nc, np.bool_)  # the cell's points are one component
+    for c in range(nc):
+        r0 = _root(parent, start[c])
+        ok = True
+        for a in range(start[c] + 1, end[c]):
+            if _root(parent, a) != r0:
+                ok = False
+                break
+        whole[c] = ok
+    for c in range(nc):
+        # each pair of distinct cells once: neighbours with a larger key
+        m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, keys[c] + 1, cells)
         for t in range(m):
             pos = cells[t]
-            same = pos == c
+            one = whole[c] and whole[pos]
+            if one and _root(parent, start[c]) == _root(parent, start[pos]):
+                continue
+            done = False
             for a in range(start[c], end[c]):
                 ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
-                b0 = a + 1 if same else start[pos]
-                for b in range(b0, end[pos]):
+                for b in range(start[pos], end[pos]):
                     dx = data[b, 0] - ax
                     dy = data[b, 1] - ay
                     dz = data[b, 2] - az
@@ -66,6 +94,11 @@ def grid_union(data, order, keys, start, end, key3, dims, r2):
                         rb = _root(parent, b)
                         if ra != rb:
                             parent[max(ra, rb)] = min(ra, rb)
+                        if one:
+                            done = True
+                            break
+                if done:
+                    break
     # labels in original index order
     root_of = np.empty(n, np.int64)
     for s in range(n):

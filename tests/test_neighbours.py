@@ -17,6 +17,20 @@ def test_radius_components_match_reference(seed, n, link):
     assert a.max() > 0 and (a == b).all()
 
 
+def test_radius_components_match_reference_on_dense_surfaces():
+    """Scanned-surface density (many points per cell: the one-link shortcut between cells
+    of one component), with gaps a little wider and a little narrower than the link."""
+    rng = np.random.default_rng(3)
+    pts = []
+    for k, gap in enumerate([0.07, 0.05, 0.061, 0.2]):
+        u, v = rng.uniform(0, 0.6, (2, 4000))
+        face = np.c_[u, v, 0.002 * rng.normal(size=4000)] + [k * 2.0, 0, 0]
+        pts += [face, face + [0.6 + gap, 0, 0]]
+    p = np.concatenate(pts)
+    a, b = radius_components_reference(p, 0.06), radius_components(p, 0.06)
+    assert len(np.unique(a)) >= 5 and (a == b).all()
+
+
 def test_radius_components_edge_cases():
     assert len(radius_components(np.zeros((0, 3)), 0.1)) == 0
     assert (radius_components(np.zeros((5, 3)), 0.1) == 0).all()  # coincident points
