@@ -13,6 +13,21 @@ def _root(parent, i):
 
 
 @nb.njit(cache=True, inline="always")
+def _link_close(data, parent, a, b, r2):
+    """Union points a and b of data (N, 3) when they lie within sqrt(r2) -> whether they do."""
+    dx = data[b, 0] - data[a, 0]
+    dy = data[b, 1] - data[a, 1]
+    dz = data[b, 2] - data[a, 2]
+    if dx * dx + dy * dy + dz * dz > r2:
+        return False
+    ra = _root(parent, a)
+    rb = _root(parent, b)
+    if ra != rb:
+        parent[max(ra, rb)] = min(ra, rb)
+    return True
+
+
+@nb.njit(cache=True, inline="always")
 def neighbour_cells(ci, cj, ck, dims, keys, min_key, out):
     """Cells that exist among the 27 around cell (ci, cj, ck) of a grid of ``dims``, with a
     linear key >= ``min_key``: their indices into the sorted ``keys`` go to out[:m]; -> m."""
@@ -55,16 +70,8 @@ def grid_union(data, order, keys, start, end, key3, dims, r2):
     nc = len(keys)
     for c in range(nc):  # each cell with itself
         for a in range(start[c], end[c]):
-            ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
             for b in range(a + 1, end[c]):
-                dx = data[b, 0] - ax
-                dy = data[b, 1] - ay
-                dz = data[b, 2] - az
-                if dx * dx + dy * dy + dz * dz <= r2:
-                    ra = _root(parent, a)
-                    rb = _root(parent, b)
-                    if ra != rb:
-                        parent[max(ra, rb)] = min(ra, rb)
+                _link_close(data, parent, a, b, r2)
     whole = np.zeros(nc, np.bool_)  # the cell's points are one component
     for c in range(nc):
         r0 = _root(parent, start[c])
@@ -84,19 +91,10 @@ def grid_union(data, order, keys, start, end, key3, dims, r2):
                 continue
             done = False
             for a in range(start[c], end[c]):
-                ax, ay, az = data[a, 0], data[a, 1], data[a, 2]
                 for b in range(start[pos], end[pos]):
-                    dx = data[b, 0] - ax
-                    dy = data[b, 1] - ay
-                    dz = data[b, 2] - az
-                    if dx * dx + dy * dy + dz * dz <= r2:
-                        ra = _root(parent, a)
-                        rb = _root(parent, b)
-                        if ra != rb:
-                            parent[max(ra, rb)] = min(ra, rb)
-                        if one:
-                            done = True
-                            break
+                    if _link_close(data, parent, a, b, r2) and one:
+                        done = True
+                        break
                 if done:
                     break
     # labels in original index order
