@@ -342,6 +342,30 @@ def test_sample_roi_is_fixed_size_and_spread_evenly():
     assert len(few) == 16 and set(few) == set(range(5))
 
 
+
+
+def test_sample_roi_picks_what_the_plain_row_unique_picks():
+    """The one-key-per-cell form draws exactly the sample of the plain version (np.unique
+    over the (M, 3) cell rows), negative coordinates and mine-grid offsets included."""
+    from compute.bolts.roi import sample_roi
+
+    def plain(xyz, n, voxel_m, rng):
+        perm = rng.permutation(len(xyz))
+        _, first = np.unique(np.floor(xyz[perm] / voxel_m).astype(np.int64), axis=0, return_index=True)
+        lead = perm[first]
+        if len(lead) >= n:
+            return rng.choice(lead, n, replace=False)
+        rest = np.setdiff1d(perm, lead, assume_unique=True)
+        rest = rest[rng.permutation(len(rest))][: n - len(lead)]
+        out = np.concatenate([lead, rest])
+        return out if len(out) >= n else np.concatenate([out, rng.choice(out, n - len(out), replace=True)])
+
+    g = np.random.default_rng(3)
+    for m, shift in ((3000, 0.0), (300, -7.3), (40, 402310.0)):
+        xyz = g.normal(0, 0.06, (m, 3)) + shift
+        for n in (512, 64):
+            assert np.array_equal(sample_roi(xyz, n, 0.01, np.random.default_rng(m + n)),
+                                  plain(xyz, n, 0.01, np.random.default_rng(m + n)))
 # ---- geometry ------------------------------------------------------------------------------
 def test_geometry_of_true_bar_points(scene):
     from scipy.spatial import cKDTree
@@ -551,6 +575,24 @@ def test_edgeconv_split_equals_the_plain_edge_mlp():
         assert torch.allclose(ec(x, idx), plain, atol=1e-5)
     # kNN: each point's first neighbour is itself
     assert torch.equal(idx[:, :, 0], torch.arange(30).expand(2, 30))
+
+
+def test_knn_equals_the_torch_topk_reference():
+    """The numba selection gives the same neighbours, nearest first, as torch.topk, on
+    ROI-sized inputs and in the feature spaces of the later blocks."""
+    import torch
+
+    from compute.bolts.dgcnn import knn, knn_reference
+
+    torch.manual_seed(2)
+    for shape, k in (((3, 6, 512), 12), ((2, 32, 200), 12), ((1, 3, 20), 20), ((2, 3, 40), 1)):
+        x = torch.randn(*shape)
+        a, b = knn(x, k), knn_reference(x, k)
+        assert a.shape == b.shape == (shape[0], shape[2], k)
+        assert torch.equal(a, b)
+    # a tensor that takes gradients (training) gives the same graph
+    x = torch.randn(2, 6, 64, requires_grad=True)
+    assert torch.equal(knn(x, 8), knn_reference(x.detach(), 8))
 
 
 # ---- the geometric baseline, end to end ----------------------------------------------------

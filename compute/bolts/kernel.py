@@ -206,3 +206,27 @@ def ball_moments(pts, keys, start, end, lo, cell, dims, centre, radius, count, m
         cov[i, 1, 0] = cov[i, 0, 1]
         cov[i, 2, 0] = cov[i, 0, 2]
         cov[i, 2, 1] = cov[i, 1, 2]
+
+
+@nb.njit(parallel=True, cache=True)
+def knn_rows(d, k, out):
+    """Column indices of the k smallest values of each row of d (R, N), ascending ->
+    out (R, k) int64 (the ``torch.topk(k, largest=False)`` of ``dgcnn.knn_reference``;
+    ties may be chosen differently). One insertion pass per row, no sort of the row."""
+    for r in nb.prange(d.shape[0]):
+        best = np.empty(k, dtype=d.dtype)
+        row = d[r]
+        m = 0  # entries in best / out[r], kept ascending
+        for j in range(row.shape[0]):
+            v = row[j]
+            if m == k and v >= best[k - 1]:
+                continue
+            p = m if m < k else k - 1  # slot to fill, then shift it down into place
+            while p > 0 and best[p - 1] > v:
+                best[p] = best[p - 1]
+                out[r, p] = out[r, p - 1]
+                p -= 1
+            best[p] = v
+            out[r, p] = j
+            if m < k:
+                m += 1

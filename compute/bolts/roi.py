@@ -127,7 +127,11 @@ def sample_roi(xyz: np.ndarray, n: int, voxel_m: float, rng: np.random.Generator
     m = len(xyz)
     perm = rng.permutation(m)
     key = np.floor(xyz[perm] / voxel_m).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
+    key -= key.min(axis=0)
+    span = key.max(axis=0) + 1
+    # one int64 per cell, in the rows' lexicographic order: the first point of each cell
+    # is the one np.unique(key, axis=0) picks, at a third of its cost
+    _, first = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2], return_index=True)
     lead = perm[first]
     if len(lead) >= n:
         return rng.choice(lead, n, replace=False)
