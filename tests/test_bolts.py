@@ -393,7 +393,8 @@ def test_geometry_of_true_bar_points(scene):
 
 
 def test_cylinder_fit_jacobian_and_solver_equal_the_plain_ones():
-    from compute.bolts.geometry import _cylinder_jac, _line_dist, fit_cylinder
+    from compute.bolts.geometry import _line_dist, fit_cylinder
+    from compute.bolts.kernel import cylinder_residuals
 
     rng = np.random.default_rng(5)
     axis = unit([0.3, -0.2, 1.0])
@@ -406,15 +407,20 @@ def test_cylinder_fit_jacobian_and_solver_equal_the_plain_ones():
     d0 = unit(axis + [0.1, 0.05, 0])
     bu, bv = plane_basis(d0)
     c0 = pts.mean(0)
-    x = np.array([0.02, -0.03, 0.004, -0.002])
 
-    def res(x):
-        return _line_dist(pts, c0 + x[2] * bu + x[3] * bv, unit(d0 + x[0] * bu + x[1] * bv))
+    def res(x):  # plain residuals: distance to the axis minus the radius (fixed, or x[4])
+        r = x[4] if len(x) == 5 else 0.011
+        return _line_dist(pts, c0 + x[2] * bu + x[3] * bv, unit(d0 + x[0] * bu + x[1] * bv)) - r
 
     h = 1e-7
-    num = np.stack([(res(x + h * e) - res(x - h * e)) / (2 * h) for e in np.eye(4)], axis=1)
-    assert np.allclose(_cylinder_jac(pts, x, d0, bu, bv, c0), num, atol=1e-6)
-    # the fitted axis is the same with either Jacobian, and the true one
+    for x in (np.array([0.02, -0.03, 0.004, -0.002]), np.array([-0.01, 0.02, 0.001, 0.003, 0.009])):
+        K = len(x)
+        r, J = np.empty(len(pts)), np.empty((len(pts), K))
+        cylinder_residuals(pts, x, c0, d0, bu, bv, 0.011, K == 5, r, J)
+        num = np.stack([(res(x + h * e) - res(x - h * e)) / (2 * h) for e in np.eye(K)], axis=1)
+        assert np.allclose(r, res(x), atol=1e-12)
+        assert np.allclose(J, num, atol=1e-6)
+    # the fitted axis is the same with either solver, and the true one
     fast = fit_cylinder(pts, 0.011, [d0], c0)
     plain = fit_cylinder(pts, 0.011, [d0], c0, reference=True)
     assert float(axial_angle_deg(fast[1], plain[1])) < 0.05

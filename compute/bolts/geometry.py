@@ -57,22 +57,15 @@ def fit_cylinder(pts: np.ndarray, radius: float, inits: list[np.ndarray],
     """Axis (centre (3,), unit direction (3,)) of a bar of known ``radius`` through pts
     (P, 3): robust (soft L1, 4 mm) least squares of (distance to axis - radius), started
     from each direction in ``inits``; the lowest cost wins. Short stubs, where PCA is
-    ambiguous, are decided by the known radius. Solved by ``_soft_l1_lm`` with the analytic
-    Jacobian; ``reference``: scipy's ``least_squares`` with finite differences (the plain
-    path the test compares with)."""
+    ambiguous, are decided by the known radius. Solved by ``kernel.cylinder_lm`` (numba
+    Levenberg-Marquardt, analytic Jacobian); ``reference``: scipy's ``least_squares`` with
+    finite differences (the plain path the test compares with)."""
     best = None
     for d0 in inits:
         d0 = unit(d0)
-        u, v = plane_basis(d0)
-        c0 = centre
-
-        def fun(x, d0=d0, u=u, v=v, c0=c0):
-            r = _line_dist(pts, *_axis_of(x, c0, d0, u, v)) - radius
-            return r, (None if reference else _cylinder_jac(pts, x, d0, u, v, c0))
-
-        x, cost = _solve(fun, np.zeros(4), 0.004, reference)
+        x, cost = _fit_axis(pts, centre, d0, radius, np.zeros(4), 0.004, reference)
         if best is None or cost < best[0]:
-            best = (cost, *_axis_of(x, c0, d0, u, v))
+            best = (cost, *_axis_of(x, centre, d0, *plane_basis(d0)))
     return best[1], best[2]
 
 
@@ -83,16 +76,7 @@ def fit_radius(pts: np.ndarray, centre: np.ndarray, axis: np.ndarray, radius0: f
     and r, from ``radius0``. A scan sees half a bar, so a fixed-radius fit
     (``fit_cylinder``) cannot tell a 16 mm hanger bar from a 22 mm bolt; this fit can,
     given ~20 points. ``reference`` as in ``fit_cylinder``."""
-    d0 = unit(axis)
-    u, v = plane_basis(d0)
-    c0 = np.asarray(centre, float)
-
-    def fun(x):
-        r = _line_dist(pts, *_axis_of(x, c0, d0, u, v)) - x[4]
-        return r, (None if reference else np.hstack([_cylinder_jac(pts, x[:4], d0, u, v, c0),
-                                                     -np.ones((len(pts), 1))]))
-
-    x, _ = _solve(fun, np.r_[0.0, 0.0, 0.0, 0.0, radius0], 0.002, reference)
+    x, _ = _fit_axis(pts, centre, unit(axis), None, np.r_[0.0, 0.0, 0.0, 0.0, radius0], 0.002, reference)
     return float(x[4])
 
 
@@ -102,79 +86,25 @@ def _axis_of(x: np.ndarray, c0: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np
     return c0 + x[2] * u + x[3] * v, unit(d0 + x[0] * u + x[1] * v)
 
 
-def _solve(fun, x0: np.ndarray, f_scale: float, reference: bool) -> tuple[np.ndarray, float]:
-    """Minimise the soft-L1 cost of the residuals of ``fun(x) -> (r (P,), J (P, K) or None)``
-    -> (x (K,), cost), with ``_soft_l1_lm`` or, for ``reference``, scipy's least_squares."""
+def _fit_axis(pts: np.ndarray, c0: np.ndarray, d0: np.ndarray, radius: float | None, x0: np.ndarray,
+              f_scale: float, reference: bool) -> tuple[np.ndarray, float]:
+    """Soft-L1 fit of a cylinder axis near c0 (3,) / unit d0 (3,) to pts (P, 3), of fixed
+    ``radius``, or with ``radius`` None of free radius x[4] -> (parameters x (4 or 5,), cost)."""
+    u, v = plane_basis(d0)
+    c0 = np.asarray(c0, dtype=np.float64)
     if not reference:
-        return _soft_l1_lm(fun, x0, f_scale)
+        from compute.bolts.kernel import cylinder_lm
+
+        return cylinder_lm(np.ascontiguousarray(pts, dtype=np.float64), c0, d0, u, v,
+                           0.0 if radius is None else float(radius), radius is None,
+                           np.asarray(x0, dtype=np.float64), float(f_scale), 100, 1e-10)
     from scipy.optimize import least_squares
 
-    sol = least_squares(lambda x: fun(x)[0], x0, loss="soft_l1", f_scale=f_scale, max_nfev=200)
+    def res(x):
+        return _line_dist(pts, *_axis_of(x, c0, d0, u, v)) - (x[4] if radius is None else radius)
+
+    sol = least_squares(res, x0, loss="soft_l1", f_scale=f_scale, max_nfev=200)
     return sol.x, float(sol.cost)
-
-
-def _soft_l1_cost(r: np.ndarray, f_scale: float) -> float:
-    """scipy's soft-L1 cost: 0.5 sum f^2 rho((r / f)^2), rho(z) = 2 (sqrt(1 + z) - 1)."""
-    return float(f_scale * f_scale * np.sum(np.sqrt(1.0 + (r / f_scale) ** 2) - 1.0))
-
-
-def _soft_l1_lm(fun, x0: np.ndarray, f_scale: float, max_iter: int = 100,
-                tol: float = 1e-10) -> tuple[np.ndarray, float]:
-    """Levenberg-Marquardt on iteratively reweighted residuals for the soft-L1 cost of
-    ``fun(x) -> (r (P,), J (P, K))``: each step solves (J'WJ + lam diag) dx = -J'Wr with
-    W = 1 / sqrt(1 + (r / f)^2), taken only when the cost falls -> (x (K,), cost). A few
-    parameters and tens of points: a fraction of scipy's per-call overhead."""
-    x = np.asarray(x0, float).copy()
-    r, J = fun(x)
-    cost = _soft_l1_cost(r, f_scale)
-    lam = 1e-3
-    for _ in range(max_iter):
-        w = 1.0 / np.sqrt(1.0 + (r / f_scale) ** 2)
-        JW = J * w[:, None]
-        A = J.T @ JW
-        g = JW.T @ r
-        dA = np.diag(A).copy()
-        dA[dA <= 0] = 1e-12
-        while True:
-            try:
-                dx = np.linalg.solve(A + lam * np.diag(dA), -g)
-            except np.linalg.LinAlgError:
-                dx = None
-            if dx is not None:
-                xn = x + dx
-                rn, Jn = fun(xn)
-                cn = _soft_l1_cost(rn, f_scale)
-                if cn <= cost:
-                    break
-            lam *= 10.0
-            if lam > 1e12:
-                return x, cost
-        done = np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol) or cost - cn <= 1e-15 + 1e-12 * cost
-        x, r, J, cost = xn, rn, Jn, cn
-        lam = max(lam * 0.3, 1e-9)
-        if done:
-            break
-    return x, cost
-
-
-def _cylinder_jac(pts: np.ndarray, x: np.ndarray, d0: np.ndarray, u: np.ndarray, v: np.ndarray,
-                  c0: np.ndarray) -> np.ndarray:
-    """(P, 4) derivatives of each point's distance to the line c + t d, with
-    d = unit(d0 + x0 u + x1 v) and c = c0 + x2 u + x3 v, by x0..x3.
-
-    With q = p - c, the foot offset e = q - (q.d) d and n = e / |e|: moving c by dc
-    changes the distance by -n.dc; turning d by dd changes it by -(q.d) n.dd, where
-    dd/dx0 = (u - d (d.u)) / |w| (likewise v) for w = d0 + x0 u + x1 v."""
-    w = d0 + x[0] * u + x[1] * v
-    s = np.linalg.norm(w)
-    d = w / s
-    q = pts - (c0 + x[2] * u + x[3] * v)
-    t = q @ d
-    e = q - np.outer(t, d)
-    n = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
-    dd_u = (u - d * (d @ u)) / s
-    dd_v = (v - d * (d @ v)) / s
-    return np.stack([-t * (n @ dd_u), -t * (n @ dd_v), -(n @ u), -(n @ v)], axis=1)
 
 
 def _line_dist(pts: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -230,3 +230,136 @@ def knn_rows(d, k, out):
             out[r, p] = j
             if m < k:
                 m += 1
+
+
+@nb.njit(cache=True)
+def cylinder_residuals(pts, x, c0, d0, u, v, radius, free_radius, r, J):
+    """Residuals r (P,) = distance of each point of pts (P, 3) to the axis - the radius,
+    and their derivatives J (P, 4 or 5) by the parameters x: the axis direction
+    d = unit(d0 + x0 u + x1 v), its point c = c0 + x2 u + x3 v (u, v span the plane normal
+    to d0), and with ``free_radius`` the radius x4 (else ``radius``).
+
+    With q = p - c, the foot offset e = q - (q.d) d and n = e / |e|: moving c by dc
+    changes the distance by -n.dc; turning d by dd changes it by -(q.d) n.dd, where
+    dd/dx0 = (u - d (d.u)) / |w| (likewise v) for w = d0 + x0 u + x1 v."""
+    w = d0 + x[0] * u + x[1] * v
+    s = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if s == 0.0:
+        s = 1.0
+    d = w / s
+    c = c0 + x[2] * u + x[3] * v
+    du = d[0] * u[0] + d[1] * u[1] + d[2] * u[2]
+    dv = d[0] * v[0] + d[1] * v[1] + d[2] * v[2]
+    ddu = (u - d * du) / s
+    ddv = (v - d * dv) / s
+    rad = x[4] if free_radius else radius
+    for i in range(pts.shape[0]):
+        q0, q1, q2 = pts[i, 0] - c[0], pts[i, 1] - c[1], pts[i, 2] - c[2]
+        t = q0 * d[0] + q1 * d[1] + q2 * d[2]
+        e0, e1, e2 = q0 - t * d[0], q1 - t * d[1], q2 - t * d[2]
+        dist = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        m = max(dist, 1e-12)
+        n0, n1, n2 = e0 / m, e1 / m, e2 / m
+        r[i] = dist - rad
+        J[i, 0] = -t * (n0 * ddu[0] + n1 * ddu[1] + n2 * ddu[2])
+        J[i, 1] = -t * (n0 * ddv[0] + n1 * ddv[1] + n2 * ddv[2])
+        J[i, 2] = -(n0 * u[0] + n1 * u[1] + n2 * u[2])
+        J[i, 3] = -(n0 * v[0] + n1 * v[1] + n2 * v[2])
+        if free_radius:
+            J[i, 4] = -1.0
+
+
+@nb.njit(cache=True)
+def _soft_l1_cost(r, f):
+    acc = 0.0
+    for i in range(r.shape[0]):
+        z = r[i] / f
+        acc += np.sqrt(1.0 + z * z) - 1.0
+    return f * f * acc
+
+
+@nb.njit(cache=True)
+def _solve_small(M, b):
+    """x with M x = b for a small dense M (K, K) (Gaussian elimination, partial pivoting);
+    ok False when M is singular."""
+    K = b.shape[0]
+    A = M.copy()
+    y = b.copy()
+    for col in range(K):
+        p = col
+        for row in range(col + 1, K):
+            if abs(A[row, col]) > abs(A[p, col]):
+                p = row
+        if A[p, col] == 0.0 or not np.isfinite(A[p, col]):
+            return y, False
+        if p != col:
+            for k in range(K):
+                A[col, k], A[p, k] = A[p, k], A[col, k]
+            y[col], y[p] = y[p], y[col]
+        for row in range(col + 1, K):
+            f = A[row, col] / A[col, col]
+            for k in range(col, K):
+                A[row, k] -= f * A[col, k]
+            y[row] -= f * y[col]
+    for col in range(K - 1, -1, -1):
+        acc = y[col]
+        for k in range(col + 1, K):
+            acc -= A[col, k] * y[k]
+        y[col] = acc / A[col, col]
+    return y, True
+
+
+@nb.njit(cache=True)
+def cylinder_lm(pts, c0, d0, u, v, radius, free_radius, x0, f_scale, max_iter, tol):
+    """Soft-L1 least squares of ``cylinder_residuals`` by Levenberg-Marquardt on
+    iteratively reweighted residuals: each step solves (J'WJ + lam diag) dx = -J'Wr with
+    W = 1 / sqrt(1 + (r / f)^2), taken only when the cost falls (lam x10 until it does,
+    x0.3 after) -> (x (K,), cost as scipy's soft_l1: f^2 sum(sqrt(1 + (r/f)^2) - 1))."""
+    P, K = pts.shape[0], x0.shape[0]
+    x = x0.copy()
+    r, J = np.empty(P), np.empty((P, K))
+    rn, Jn = np.empty(P), np.empty((P, K))
+    cylinder_residuals(pts, x, c0, d0, u, v, radius, free_radius, r, J)
+    cost = _soft_l1_cost(r, f_scale)
+    lam = 1e-3
+    A = np.empty((K, K))
+    g = np.empty(K)
+    xn, dx, cn = x.copy(), np.zeros(K), cost
+    for _ in range(max_iter):
+        A[:] = 0.0
+        g[:] = 0.0
+        for i in range(P):
+            z = r[i] / f_scale
+            w = 1.0 / np.sqrt(1.0 + z * z)
+            for a in range(K):
+                ja = J[i, a] * w
+                g[a] += ja * r[i]
+                for b in range(K):
+                    A[a, b] += ja * J[i, b]
+        dA = np.empty(K)
+        for a in range(K):
+            dA[a] = A[a, a] if A[a, a] > 0 else 1e-12
+        while True:
+            M = A.copy()
+            for a in range(K):
+                M[a, a] += lam * dA[a]
+            dx, ok = _solve_small(M, -g)
+            if ok:
+                xn = x + dx
+                cylinder_residuals(pts, xn, c0, d0, u, v, radius, free_radius, rn, Jn)
+                cn = _soft_l1_cost(rn, f_scale)
+                if cn <= cost:
+                    break
+            lam *= 10.0
+            if lam > 1e12:
+                return x, cost
+        done = (np.sqrt(np.sum(dx * dx)) <= tol * (np.sqrt(np.sum(x * x)) + tol)
+                or cost - cn <= 1e-15 + 1e-12 * cost)
+        x = xn
+        r, rn = rn, r
+        J, Jn = Jn, J
+        cost = cn
+        lam = max(lam * 0.3, 1e-9)
+        if done:
+            break
+    return x, cost
