@@ -6,12 +6,12 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def cells_in_table(xyz, lo, cell, pad, dims, table):
     """Mask (M,): the point's cell key (floor((xyz - lo) / cell) + pad, linearised over
-    dims) is set in ``table`` (bool, prod(dims))."""
+    dims) is set in ``table`` (bool, prod(dims)). Points in parallel."""
     out = np.zeros(xyz.shape[0], dtype=np.bool_)
-    for i in range(xyz.shape[0]):
+    for i in nb.prange(xyz.shape[0]):
         a = np.int64(np.floor((xyz[i, 0] - lo[0]) / cell)) + pad
         b = np.int64(np.floor((xyz[i, 1] - lo[1]) / cell)) + pad
         c = np.int64(np.floor((xyz[i, 2] - lo[2]) / cell)) + pad
@@ -171,13 +171,14 @@ def split_lines(pts, start, end, tol, min_pts, link, max_lines, hypotheses, labe
     return nseg
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def ball_moments(pts, keys, start, end, lo, cell, dims, centre, radius, count, mean, cov):
     """Per centre i (C, 3), the points of pts (cell-sorted as in ``segment_counts``) within
     ``radius``: count (C,), mean (C, 3) and covariance sums (C, 3, 3) about that mean
-    (two passes, so no cancellation in the local frame)."""
+    (two passes, so no cancellation in the local frame). Centres in parallel, each
+    summed in the same order as one after another."""
     r2 = radius * radius
-    for i in range(centre.shape[0]):
+    for i in nb.prange(centre.shape[0]):
         c0, c1, c2 = centre[i, 0], centre[i, 1], centre[i, 2]
         cells = _cells_in_box(c0, c1, c2, radius, lo, cell, dims, keys)
         for rnd in range(2):
