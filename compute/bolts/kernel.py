@@ -1,7 +1,10 @@
-"""numba kernels for the bolt stage: which full-resolution points lie in wanted grid cells.
-The wanted cells are marked in a dense table (each centre's block, no (C * block, 3) key
-temporaries), then one pass over the (tens of millions of) points looks each point's cell
-up; the plain numpy path is ``compute.bolts.roi.near_cells_mask_reference``."""
+"""numba kernels for the bolt stage. Which full-resolution points lie in wanted grid
+cells: the wanted cells are marked in a dense table (each centre's block, no (C * block, 3)
+key temporaries), then one pass over the (tens of millions of) points looks each point's
+cell up (the plain numpy path is ``compute.bolts.roi.near_cells_mask_reference``); the
+prefilter's segment counts, line split and ball moments; the network's kNN selection
+(``dgcnn.knn_reference`` is the plain one); the cylinder fits' Levenberg-Marquardt
+(scipy's ``least_squares`` in ``geometry._fit_axis`` is the plain one)."""
 import numba as nb
 import numpy as np
 
