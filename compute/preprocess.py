@@ -149,7 +149,9 @@ def point_spacing(xyz: np.ndarray, sample: int = 200_000, method: str = "knn", s
         raise InputError(f"spacing.method={method!r} is not knn or delaunay")
     rng = np.random.default_rng(seed)
     q = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
-    d, _ = cKDTree(xyz).query(q, k=2, workers=-1)
+    # an unbalanced tree (sliding-midpoint splits) builds in about half the time of the
+    # median-balanced default and answers the same exact nearest-neighbour distances
+    d, _ = cKDTree(xyz, balanced_tree=False).query(q, k=2, workers=-1)
     return float(d[:, 1].mean())
 
 
