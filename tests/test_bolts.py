@@ -599,6 +599,8 @@ def test_knn_equals_the_torch_topk_reference():
     # a tensor that takes gradients (training) gives the same graph
     x = torch.randn(2, 6, 64, requires_grad=True)
     assert torch.equal(knn(x, 8), knn_reference(x.detach(), 8))
+    with pytest.raises(ValueError):  # more neighbours than points, as torch.topk refuses
+        knn(torch.randn(1, 3, 5), 6)
 
 
 # ---- the geometric baseline, end to end ----------------------------------------------------

@@ -35,6 +35,8 @@ def knn(x: torch.Tensor, k: int) -> torch.Tensor:
 
     d = _sq_distances(x.detach())
     B, N, _ = d.shape
+    if not 0 < k <= N:
+        raise ValueError(f"knn: k={k} neighbours asked of {N} points")  # as torch.topk refuses
     out = np.empty((B * N, k), dtype=np.int64)
     knn_rows(d.reshape(B * N, N).numpy(), int(k), out)
     return torch.from_numpy(out).view(B, N, k)
