@@ -344,28 +344,19 @@ def test_sample_roi_is_fixed_size_and_spread_evenly():
 
 
 
-def test_sample_roi_picks_what_the_plain_row_unique_picks():
-    """The one-key-per-cell form draws exactly the sample of the plain version (np.unique
-    over the (M, 3) cell rows), negative coordinates and mine-grid offsets included."""
-    from compute.bolts.roi import sample_roi
-
-    def plain(xyz, n, voxel_m, rng):
-        perm = rng.permutation(len(xyz))
-        _, first = np.unique(np.floor(xyz[perm] / voxel_m).astype(np.int64), axis=0, return_index=True)
-        lead = perm[first]
-        if len(lead) >= n:
-            return rng.choice(lead, n, replace=False)
-        rest = np.setdiff1d(perm, lead, assume_unique=True)
-        rest = rest[rng.permutation(len(rest))][: n - len(lead)]
-        out = np.concatenate([lead, rest])
-        return out if len(out) >= n else np.concatenate([out, rng.choice(out, n - len(out), replace=True)])
+def test_cell_leaders_are_what_the_plain_row_unique_picks():
+    """One int64 key per cell picks the same first point per cell, in the same order, as
+    np.unique over the (M, 3) cell rows, negative coordinates and mine-grid offsets included."""
+    from compute.bolts.roi import cell_leaders
 
     g = np.random.default_rng(3)
     for m, shift in ((3000, 0.0), (300, -7.3), (40, 402310.0)):
         xyz = g.normal(0, 0.06, (m, 3)) + shift
-        for n in (512, 64):
-            assert np.array_equal(sample_roi(xyz, n, 0.01, np.random.default_rng(m + n)),
-                                  plain(xyz, n, 0.01, np.random.default_rng(m + n)))
+        perm = g.permutation(m)
+        _, first = np.unique(np.floor(xyz[perm] / 0.01).astype(np.int64), axis=0, return_index=True)
+        assert np.array_equal(cell_leaders(xyz, perm, 0.01), perm[first])
+
+
 # ---- geometry ------------------------------------------------------------------------------
 def test_geometry_of_true_bar_points(scene):
     from scipy.spatial import cKDTree

@@ -120,19 +120,25 @@ def cut_rois(full_xyz: np.ndarray, centres: np.ndarray, radius: float,
     return RoiSet(centres, radius, near[allm], pool_xyz, feat, members)
 
 
+def cell_leaders(xyz: np.ndarray, perm: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The first point, in the order ``perm`` (M,), of every occupied cell of ``voxel_m`` m
+    of xyz (M, 3) -> indices into xyz, cells in lexicographic (i, j, k) order: what
+    np.unique(cells, axis=0, return_index=True) picks, from one int64 key per cell (a third
+    of its cost)."""
+    key = np.floor(xyz[perm] / voxel_m).astype(np.int64)
+    key -= key.min(axis=0)
+    span = key.max(axis=0) + 1
+    _, first = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2], return_index=True)
+    return perm[first]
+
+
 def sample_roi(xyz: np.ndarray, n: int, voxel_m: float, rng: np.random.Generator) -> np.ndarray:
     """n indices into xyz (M, 3) spread evenly over the ROI: one random point per cell of
     ``voxel_m`` first (a random n of those when there are more), then other points, then
     repeats when M < n. Evenly spread keeps a thin bar visible among dense rock."""
     m = len(xyz)
     perm = rng.permutation(m)
-    key = np.floor(xyz[perm] / voxel_m).astype(np.int64)
-    key -= key.min(axis=0)
-    span = key.max(axis=0) + 1
-    # one int64 per cell, in the rows' lexicographic order: the first point of each cell
-    # is the one np.unique(key, axis=0) picks, at a third of its cost
-    _, first = np.unique((key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2], return_index=True)
-    lead = perm[first]
+    lead = cell_leaders(xyz, perm, voxel_m)
     if len(lead) >= n:
         return rng.choice(lead, n, replace=False)
     rest = np.setdiff1d(perm, lead, assume_unique=True)
