@@ -168,27 +168,37 @@ def voxel_keys(xyz, lo, size, dims, out):
         out[i] = (a * dims[1] + b) * dims[2] + c
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def radix_argsort(keys, bits):
-    """Stable argsort of non-negative int64 keys (N,) below 2**bits, 11 bits per pass."""
+    """Stable argsort of non-negative int64 keys (N,) below 2**bits, 11 bits per pass
+    (``np.argsort(keys, kind="stable")``, the same order). Each pass counts digits per
+    chunk of the keys in parallel, gives every (digit, chunk) its slot range (digit
+    first, chunks in order: stable), then scatters the chunks in parallel."""
     n = len(keys)
+    T = max(1, min(64, n // 65536))  # chunks; small inputs in one
     idx = np.arange(n)
     ks = keys.copy()
     tidx = np.empty(n, np.int64)
     tks = np.empty(n, np.int64)
     shift = 0
     while shift < bits:
-        cnt = np.zeros(2049, np.int64)
-        for t in range(n):
-            cnt[((ks[t] >> shift) & 2047) + 1] += 1
+        hist = np.zeros((T, 2048), np.int64)
+        for t in nb.prange(T):
+            for i in range(t * n // T, (t + 1) * n // T):
+                hist[t, (ks[i] >> shift) & 2047] += 1
+        run = 0
         for d in range(2048):
-            cnt[d + 1] += cnt[d]
-        for t in range(n):
-            d = (ks[t] >> shift) & 2047
-            p = cnt[d]
-            tidx[p] = idx[t]
-            tks[p] = ks[t]
-            cnt[d] = p + 1
+            for t in range(T):
+                c = hist[t, d]
+                hist[t, d] = run
+                run += c
+        for t in nb.prange(T):
+            for i in range(t * n // T, (t + 1) * n // T):
+                d = (ks[i] >> shift) & 2047
+                p = hist[t, d]
+                tidx[p] = idx[i]
+                tks[p] = ks[i]
+                hist[t, d] = p + 1
         idx, tidx = tidx, idx
         ks, tks = tks, ks
         shift += 11

@@ -65,3 +65,21 @@ def test_grid_dims_parallel_bounds_equal_numpy():
         assert np.array_equal(lo_a, lo_b) and np.array_equal(dims_a, dims_b)
     one = xyz[:1].copy()
     assert np.array_equal(grid_dims(one, 0.1, parallel=True)[0], one[0])
+
+
+def test_cell_order_parallel_equals_the_plain_stable_argsort():
+    """The numba keys + chunked parallel radix argsort give the keys and the stable order of
+    the plain numpy path: empty, tiny, one chunk and many chunks, many equal keys."""
+    from compute.geom_kernel import radix_argsort
+    from compute.neighbours import cell_order, grid_dims
+
+    g = np.random.default_rng(4)
+    for n in (1, 7, 5000, 300_000):
+        xyz = g.uniform(0, 3.0, (n, 3))
+        lo, dims = grid_dims(xyz, 0.1)
+        k1, o1 = cell_order(xyz, 0.1, lo, dims, parallel=True)
+        k2, o2 = cell_order(xyz, 0.1, lo, dims, parallel=False)
+        assert np.array_equal(k1, k2) and np.array_equal(o1, o2)
+    for n, hi in ((0, 4), (200_000, 3), (1_000_003, 2**40)):
+        k = g.integers(0, hi, n).astype(np.int64)
+        assert np.array_equal(radix_argsort(k, max(1, int(np.ceil(np.log2(hi))))), np.argsort(k, kind="stable"))
