@@ -121,7 +121,7 @@ class JointPlanesConfig:
     min_points: int = 100  # paper, at 0.02 m voxels; scaled with density
     link_radius_m: float | None = None  # None: support radius
     max_angle_deg: float = 25.0  # a plane belongs to a set only within this of its mean
-    outline: str = "concave"  # concave | convex
+    outline: str = "cells"  # cells (occupied grid cells) | concave (alpha shape, Delaunay) | convex
     paper_spacing_m: float = 0.012  # spacing the paper's min_points refers to (scaled by area)
     max_rms_m: float = 0.03  # largest rms residual of a plane fit (upper bound of the scaled one)
     min_rms_m: float = 0.003  # lower bound of the scaled rms limit and inlier distance
@@ -133,6 +133,7 @@ class JointPlanesConfig:
     merge_gap_m: float = 0.06  # ... and point sets closer than this are one plane
     seam_spacing_factor: float = 2.5  # a plane's points parted by more than this x spacing are separate exposures (0: off)
     outline_edge_factor: float = 4.0  # concave outline: longest triangle edge = factor x spacing
+    outline_cell_factor: float = 1.2  # cells outline (and every pass's area): cell edge = factor x spacing
     min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
     passes: int = 2  # plane extraction passes; later ones grow about the planes' set means
     relabel_iterations: int = 30  # EM iterations: set means from their planes (joints.mixture_planes)
@@ -149,7 +150,10 @@ class JointPlanesConfig:
 
     def validate(self):
         _check(self.min_points >= 3, "joint_planes.min_points", self.min_points, ">= 3")
-        _check(self.outline in ("concave", "convex"), "joint_planes.outline", self.outline, "concave|convex")
+        _check(self.outline in ("cells", "concave", "convex"), "joint_planes.outline", self.outline,
+               "cells|concave|convex")
+        _check(0.25 <= self.outline_cell_factor <= 10, "joint_planes.outline_cell_factor",
+               self.outline_cell_factor, "0.25..10 (x spacing)")
         _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
         _check(self.seam_spacing_factor == 0 or 1 <= self.seam_spacing_factor <= 20,

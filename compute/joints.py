@@ -220,18 +220,25 @@ def bow(uv: np.ndarray, h: np.ndarray) -> float:
     return float(np.abs(k).max() * w * w / 2.0)
 
 
-def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
-               max_vertices: int = 200, min_area: float = 0.0) -> tuple[np.ndarray, float]:
+def outline_2d(uv: np.ndarray, method: str = "cells", max_edge: float = 0.05,
+               max_vertices: int = 200, min_area: float = 0.0, cell: float | None = None
+               ) -> tuple[np.ndarray, float]:
     """Outline polygon (V, 2) and area (m2) of points on a plane (M, 2).
 
-    ``concave``: boundary of the alpha shape (Delaunay triangles whose edges are all
-    <= ``max_edge``), the longest boundary loop, area = sum of kept triangles.
-    ``convex``: the convex hull. Degenerate input gives the convex hull or an empty outline.
-    """
+    ``cells`` (default): the points' occupied grid cells of edge ``cell`` (default
+    0.3 x ``max_edge``), closed over one-cell gaps; area from ``cells_area``, the polygon
+    is the longest boundary loop of the cells' union (corner vertices, straight runs
+    joined). ``concave``: the plain reference, the alpha shape (Delaunay triangles whose
+    edges are all <= ``max_edge``), the longest boundary loop, area = sum of kept
+    triangles; the two areas agree within a few per cent on scanned faces (test).
+    ``convex``: the convex hull. Degenerate input gives the convex hull or an empty
+    outline. Outlines of less than ``min_area`` are not traced (empty polygon)."""
     from scipy.spatial import ConvexHull, Delaunay, QhullError
 
     if len(uv) < 3:
         return np.zeros((0, 2)), 0.0
+    if method == "cells":
+        return outline_cells(uv, cell or 0.3 * max_edge, max_vertices, min_area)
     try:
         if method == "concave":
             tri = Delaunay(uv)
@@ -256,6 +263,67 @@ def outline_2d(uv: np.ndarray, method: str = "concave", max_edge: float = 0.05,
         return uv[v[::step]], float(hull.volume)
     except (QhullError, ValueError):
         return np.zeros((0, 2)), 0.0
+
+
+MAX_OUTLINE_CELLS = 25_000_000  # larger grids (a strip tens of metres long) get coarser cells
+
+
+def plane_cells(uv: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Occupancy grid of points on a plane uv (M, 2), M > 0, cells of edge ``cell`` (m),
+    closed (dilated, then eroded, by a 3 x 3 square) so that one-cell gaps between
+    scan lines fill -> (grid (I, J) bool with two empty cells of margin, origin (2,) of
+    cell (0, 0), the cell edge used: ``cell``, or coarser where the grid would exceed
+    MAX_OUTLINE_CELLS)."""
+    from scipy.ndimage import binary_closing
+
+    lo = uv.min(axis=0)
+    ext = np.ptp(uv, axis=0) + 5 * cell
+    if ext[0] * ext[1] > MAX_OUTLINE_CELLS * cell * cell:  # bounded memory: coarser cells
+        cell = float(np.sqrt(ext[0] * ext[1] / MAX_OUTLINE_CELLS))
+    ij = np.floor((uv - lo) / cell).astype(np.int64) + 2
+    g = np.zeros((int(ij[:, 0].max()) + 3, int(ij[:, 1].max()) + 3), dtype=bool)
+    g[ij[:, 0], ij[:, 1]] = True
+    return binary_closing(g, np.ones((3, 3), dtype=bool)), lo - 2 * cell, cell
+
+
+def cells_area(grid: np.ndarray, cell: float) -> float:
+    """Area (m2) of a closed occupancy grid (I, J): its cells less a quarter cell per
+    exposed cell edge. The outline through the outermost points runs inside the cells'
+    border; this correction matches the alpha shape's area (median ratio 1.00 over
+    s201's 800 planes) and comes within 2-6 % of a uniformly sampled square's true area."""
+    exposed = int((grid[1:] != grid[:-1]).sum() + (grid[:, 1:] != grid[:, :-1]).sum())
+    return max(float(grid.sum()) - 0.25 * exposed, 0.0) * cell * cell
+
+
+def outline_cells(uv: np.ndarray, cell: float, max_vertices: int = 200, min_area: float = 0.0
+                  ) -> tuple[np.ndarray, float]:
+    """``outline_2d``'s ``cells`` method: uv (M, 2) -> (polygon (V, 2), area m2)."""
+    from compute.geom_kernel import longest_loop
+
+    if len(uv) < 3:
+        return np.zeros((0, 2)), 0.0
+    g, org, cell = plane_cells(uv, cell)
+    area = cells_area(g, cell)
+    if area < min_area or area == 0.0:
+        return np.zeros((0, 2)), area
+    # the border of the cells' union as directed edges between cell corners (counter-
+    # clockwise about each cell: bottom, right, top, left where the neighbour is empty);
+    # edges shared by two occupied cells are left out, so the rest close into loops
+    nj = g.shape[1] + 1
+    i, j = np.nonzero(g)
+    a, b = [], []
+    for free, (ia, ja), (ib, jb) in ((~g[i, j - 1], (0, 0), (1, 0)), (~g[i + 1, j], (1, 0), (1, 1)),
+                                      (~g[i, j + 1], (1, 1), (0, 1)), (~g[i - 1, j], (0, 1), (0, 0))):
+        a.append((i[free] + ia) * nj + j[free] + ja)
+        b.append((i[free] + ib) * nj + j[free] + jb)
+    loop = longest_loop(np.concatenate(a), np.concatenate(b), (g.shape[0] + 1) * nj)
+    if len(loop) < 3:
+        return np.zeros((0, 2)), area
+    v = np.stack([loop // nj, loop % nj], axis=1).astype(np.float64)
+    d_in, d_out = v - np.roll(v, 1, axis=0), np.roll(v, -1, axis=0) - v
+    v = v[d_in[:, 0] * d_out[:, 1] != d_in[:, 1] * d_out[:, 0]]  # corners only
+    step = max(1, int(np.ceil(len(v) / max_vertices)))
+    return org + v[::step] * cell, area
 
 
 def _boundary_edges(tris: np.ndarray) -> np.ndarray:
@@ -527,8 +595,8 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
     scale with it (cfg.inlier_sigma, cfg.rms_sigma), bounded by cfg.max_rms_m.
 
     ``outline=False`` (an intermediate pass, which needs only normals and areas) skips
-    the outline polygon and takes the area from the occupied cells of a grid of
-    ``cfg.outline_edge_factor / 2`` spacings (no Delaunay)."""
+    the outline polygon and takes the area from the plane's cells (``cells_area``, cells
+    of ``cfg.outline_cell_factor`` spacings), whatever ``cfg.outline`` is."""
     if pn is None:
         pn = np.tile(ori.unit(set_normal), (len(p), 1))
     s = sigma if sigma is not None and np.isfinite(sigma) else cfg.max_rms_m / cfg.rms_sigma
@@ -552,6 +620,7 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
     if cfg.seam_spacing_factor > 0:
         fits = [g for f in fits for g in split_at_seams(p, f, cfg.seam_spacing_factor * spacing, min_points)]
     out = []
+    cell = cfg.outline_cell_factor * spacing
     for f in fits:
         e1, e2 = ori.plane_basis(f.normal)
         d = p[f.idx] - f.centroid
@@ -559,11 +628,12 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         if bow(uv, d @ f.normal) > cfg.max_bow_m:
             continue
         if not outline:
-            f.area = occupied_area(uv, 0.5 * cfg.outline_edge_factor * spacing)
+            f.area = cells_area(*plane_cells(uv, cell)[::2]) if len(uv) else 0.0
             if f.area >= cfg.min_area_m2:
                 out.append(f)
             continue
-        poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing, min_area=cfg.min_area_m2)
+        poly, area = outline_2d(uv, cfg.outline, cfg.outline_edge_factor * spacing, min_area=cfg.min_area_m2,
+                                cell=cell)
         if area < cfg.min_area_m2 or len(poly) < 3:
             continue
         f.outline = f.centroid + poly[:, :1] * e1 + poly[:, 1:2] * e2
@@ -572,14 +642,6 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         f.extent = float(np.sqrt((dd ** 2).sum(-1)).max())
         out.append(f)
     return out
-
-
-def occupied_area(uv: np.ndarray, cell: float) -> float:
-    """Area (m2) of the grid cells (edge ``cell`` m) that hold points uv (M, 2)."""
-    if len(uv) == 0:
-        return 0.0
-    ij = np.floor((uv - uv.min(axis=0)) / cell).astype(np.int64)
-    return float(len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1])) * cell * cell)
 
 
 def set_spacing(normal: np.ndarray, centroids: np.ndarray, same_plane_m: float = 0.05) -> float | None:

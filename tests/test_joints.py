@@ -107,6 +107,55 @@ def test_outline_concave_and_convex():
     assert hull == pytest.approx(0.875, rel=0.03)  # the hull cuts the notch diagonally
 
 
+def _inside(poly, q):
+    """Even-odd point-in-polygon test of q (2,) against poly (V, 2)."""
+    x, y = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x, -1), np.roll(y, -1)
+    cross = (y > q[1]) != (y2 > q[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = x + (q[1] - y) * (x2 - x) / (y2 - y)
+    return bool(np.sum(cross & (xs > q[0])) % 2)
+
+
+@pytest.mark.parametrize("shape", ["L", "hole"])
+def test_cell_outline_agrees_with_the_alpha_shape_reference(shape):
+    # a scan-like density (1.2 cm spacing); cells of 1.2 spacings, alpha edge 4 spacings
+    ps = 0.012
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(0, 1, (int(1 / ps ** 2), 2))
+    if shape == "L":
+        uv, true, outside = uv[~((uv[:, 0] > 0.5) & (uv[:, 1] > 0.5))], 0.75, [0.75, 0.75]
+    else:
+        uv, true, outside = uv[np.abs(uv - 0.5).max(axis=1) > 0.15], 0.91, None
+    poly, area = outline_2d(uv, "cells", cell=1.2 * ps)
+    _, ref = outline_2d(uv, "concave", max_edge=4 * ps)
+    assert area == pytest.approx(ref, rel=0.03)
+    assert area == pytest.approx(true, rel=0.04)
+    assert 4 <= len(poly) <= 200
+    # the longest loop is the outer border: it holds the face's corners, not the notch
+    assert _inside(poly, [0.02, 0.02]) and _inside(poly, [0.98, 0.02]) and _inside(poly, [0.02, 0.98])
+    if outside is not None:
+        assert not _inside(poly, outside)
+    # corners only: no vertex between two collinear edges
+    d_in, d_out = poly - np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0) - poly
+    assert (np.abs(d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]) > 1e-12).all()
+
+
+def test_cell_outline_bounds_its_grid(monkeypatch):
+    from compute import joints
+
+    rng = np.random.default_rng(2)
+    uv = np.column_stack([rng.uniform(0, 20, 40_000), rng.uniform(0, 0.5, 40_000)])  # a 20 m strip
+    _, area = outline_2d(uv, "cells", cell=0.012)
+    monkeypatch.setattr(joints, "MAX_OUTLINE_CELLS", 10_000)  # forces coarser cells
+    g, _, cell = joints.plane_cells(uv, 0.012)
+    assert g.size <= 2 * 10_000 and cell > 0.012
+    poly, coarse = outline_2d(uv, "cells", cell=0.012)
+    assert coarse == pytest.approx(area, rel=0.1) and len(poly) >= 4
+    empty, a0 = outline_2d(uv[:2], "cells", cell=0.012)
+    assert empty.shape == (0, 2) and a0 == 0.0
+
+
 def test_set_spacing_along_pole():
     n = ori.dip_dd_to_normal(60, 120)
     along = ori.unit(np.cross(n, [0, 0, 1]))  # in the plane: offsets there do not count
@@ -288,20 +337,22 @@ def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
 
 
-def test_intermediate_pass_area_from_occupied_cells_is_close_to_the_outline_area():
-    from compute.joints import occupied_area, set_planes
+def test_intermediate_pass_area_from_the_plane_cells_equals_the_outline_area():
+    from compute.joints import set_planes
 
     xyz, _, _, means = facets(PAPER[:1], n_per_set=3, step=0.02)
     p = xyz - xyz.min(axis=0)
-    cfg = JointPlanesConfig()
     pn = np.tile(means[0], (len(p), 1))
-    full = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002)
-    quick = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002, outline=False)
-    assert len(full) == len(quick) == 3
-    for f, g in zip(full, quick):
-        assert f.outline is not None and g.outline is None
-        assert abs(g.area - f.area) / f.area < 0.1  # 1.4 m squares
-    assert occupied_area(np.zeros((0, 2)), 0.04) == 0.0
+    for method in ("cells", "concave"):
+        cfg = JointPlanesConfig(outline=method)
+        full = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002)
+        quick = set_planes(p, means[0], cfg, 0.06, 50, 0.02, pn=pn, sigma=0.002, outline=False)
+        assert len(full) == len(quick) == 3
+        for f, g in zip(full, quick):
+            assert f.outline is not None and g.outline is None
+            if method == "cells":  # the same cells: the same area
+                assert g.area == f.area
+            assert abs(g.area - f.area) / f.area < 0.1  # 1.4 m squares
 
 
 def _busy(_args):
