@@ -124,15 +124,19 @@ def statistical_outliers(xyz: np.ndarray, k: int = 6, std_ratio: float = 1.0,
     return md <= md.mean() + std_ratio * md.std()
 
 
-def point_spacing(xyz: np.ndarray, sample: int = 200_000, method: str = "knn", seed: int = 0) -> float:
+def point_spacing(xyz: np.ndarray, sample: int = 200_000, method: str = "knn", seed: int = 0,
+                  tree=None, keep: np.ndarray | None = None) -> float:
     """Nominal point spacing PS (m): mean distance from a point to its nearest neighbour.
 
     ``knn``: a KD-tree query for a random sample of points against the whole cloud.
     ``delaunay`` (the paper's way, slow): the shortest 3-D Delaunay edge at every point;
     the nearest neighbour of a point is always one of its Delaunay neighbours, so both
     estimate the same quantity (compared on simulated scans by ``rocksupport bench``).
+    ``tree`` (knn only): a ``spacing_tree`` over xyz, or, with ``keep`` (C,) bool, over a
+    larger cloud C whose points C[keep] are xyz in order (the floor stage's tree, before
+    the floor was taken out): the same distances without building a tree over xyz.
     """
-    from scipy.spatial import Delaunay, cKDTree
+    from scipy.spatial import Delaunay
 
     xyz = np.asarray(xyz, dtype=np.float64)
     if len(xyz) < 2:
@@ -148,11 +152,51 @@ def point_spacing(xyz: np.ndarray, sample: int = 200_000, method: str = "knn", s
     if method != "knn":
         raise InputError(f"spacing.method={method!r} is not knn or delaunay")
     rng = np.random.default_rng(seed)
-    q = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
-    # an unbalanced tree (sliding-midpoint splits) builds in about half the time of the
-    # median-balanced default and answers the same exact nearest-neighbour distances
-    d, _ = cKDTree(xyz, balanced_tree=False).query(q, k=2, workers=-1)
+    q = np.arange(len(xyz)) if len(xyz) <= sample else rng.choice(len(xyz), sample, replace=False)
+    if tree is not None and keep is not None:
+        return float(_nearest_kept(tree, keep, q, xyz).mean())
+    d, _ = (tree or spacing_tree(xyz)).query(xyz[q], k=2, workers=-1)
     return float(d[:, 1].mean())
+
+
+def spacing_tree(xyz: np.ndarray):
+    """The KD-tree ``point_spacing`` queries. Unbalanced (sliding-midpoint splits): it
+    builds in about half the time of the median-balanced default and answers the same
+    exact nearest-neighbour distances."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(xyz, balanced_tree=False)
+
+
+def _nearest_kept(tree, keep: np.ndarray, q: np.ndarray, kept_xyz: np.ndarray) -> np.ndarray:
+    """Distance (S,) from each kept point q (S,) (positions in kept_xyz = the tree's cloud
+    [keep], keep (C,) bool) to its nearest other kept point: the first kept one among
+    ever more tree neighbours (2, 8, 32, 128); the few left (a point amid dropped ones)
+    against every kept point, or, if more than ``_BRUTE_ROWS`` are left, a tree over them."""
+    rows = np.flatnonzero(keep)[q]
+    pts = kept_xyz[q]
+    out = np.full(len(q), np.nan)
+    todo = np.arange(len(q))
+    k = 2
+    while len(todo) and k <= 128:
+        d, j = tree.query(pts[todo], k=min(k, tree.n), workers=-1)
+        d, j = d.reshape(len(todo), -1), j.reshape(len(todo), -1)
+        ok = (j < tree.n) & keep[np.minimum(j, tree.n - 1)] & (j != rows[todo, None])
+        has = ok.any(axis=1)
+        out[todo[has]] = d[has, ok[has].argmax(axis=1)]
+        todo = todo[~has]
+        k *= 4
+    if len(todo) > _BRUTE_ROWS:
+        d, _ = spacing_tree(kept_xyz).query(pts[todo], k=2, workers=-1)
+        out[todo] = d[:, 1]
+    for t in todo if len(todo) <= _BRUTE_ROWS else ():
+        d2 = ((kept_xyz - pts[t]) ** 2).sum(axis=1)
+        d2[q[t]] = np.inf  # itself (a duplicate elsewhere still counts, at 0)
+        out[t] = np.sqrt(d2.min()) if len(d2) > 1 else np.nan
+    return out
+
+
+_BRUTE_ROWS = 64
 
 
 def support_radius(ps: float, cfg=None) -> float:
@@ -292,7 +336,12 @@ def processed(ctx) -> np.ndarray:
 def floor_stage(ctx, cfg) -> None:
     """Cloth-simulation floor removal -> ctx.xyz without floor, ctx.floor_xyz."""
     xyz = processed(ctx)
-    ps = ctx.spacing if ctx.spacing is not None else point_spacing(xyz)
+    tree = None
+    if ctx.spacing is not None:
+        ps = ctx.spacing
+    else:  # its tree serves the spacing stage too (``point_spacing(..., keep=...)``)
+        tree = spacing_tree(xyz)
+        ps = point_spacing(xyz, tree=tree)
     res = cfg.cloth_resolution_factor * ps
     ctx.progress("floor", 0.2, f"cloth simulation, resolution {res:.3f} m, {cfg.iterations} iterations")
     floor = cloth_floor(xyz, res, cfg.iterations, cfg.threshold_m, cfg.rigidness)
@@ -308,6 +357,8 @@ def floor_stage(ctx, cfg) -> None:
         floor[:] = False
     ctx.floor_xyz = xyz[floor]
     ctx.xyz = xyz[~floor]
+    if tree is not None:
+        ctx.extra["spacing_tree"] = (tree, ~floor)
     if ctx.intensity is not None:
         ctx.intensity = ctx.intensity[~floor]
 
@@ -315,7 +366,10 @@ def floor_stage(ctx, cfg) -> None:
 def spacing_stage(ctx, cfg) -> None:
     """Point spacing PS and support radius r of the processed cloud."""
     xyz = processed(ctx)
-    ctx.spacing = point_spacing(xyz, cfg.sample, cfg.method)
+    tree, keep = ctx.extra.pop("spacing_tree", (None, None))
+    if tree is None or cfg.method != "knn" or int(keep.sum()) != len(xyz):
+        tree = keep = None  # no floor stage before this one, or another cloud since
+    ctx.spacing = point_spacing(xyz, cfg.sample, cfg.method, tree=tree, keep=keep)
     ctx.radius = support_radius(ctx.spacing, cfg)
     inp = ctx.result.input
     inp.points_processed = len(xyz)

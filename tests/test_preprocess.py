@@ -71,6 +71,26 @@ def test_spacing_knn_agrees_with_delaunay():
     assert abs(sub - dl) / dl < 0.05
 
 
+@pytest.mark.parametrize("share", [0.9, 0.3, 0.02])
+def test_spacing_of_a_subset_from_the_larger_clouds_tree_is_exact(share):
+    # the spacing stage reuses the floor stage's tree (built before the floor was taken
+    # out): same sample, same nearest-neighbour distances as a tree over the subset; at
+    # 2 % kept most neighbours are dropped points (the fallback tree answers those)
+    from compute.preprocess import spacing_tree
+
+    rng = np.random.default_rng(3)
+    cloud = np.concatenate([_surface(30000), _surface(200)])  # 200 points twice: duplicates
+    cloud = np.concatenate([cloud, cloud[-200:]])
+    keep = rng.random(len(cloud)) < share
+    keep[-400:] = rng.random(400) < 0.5  # some duplicate pairs kept whole, some split
+    sub = cloud[keep]
+    tree = spacing_tree(cloud)
+    for n in (len(sub), 500):
+        want = point_spacing(sub, sample=n)
+        assert point_spacing(sub, sample=n, tree=tree, keep=keep) == want
+    assert point_spacing(sub, sample=800, tree=spacing_tree(sub)) == point_spacing(sub, sample=800)
+
+
 def test_support_radius_paper_value_and_guard():
     assert support_radius(0.012) == pytest.approx(0.012 * (5 - 16 * 0.012))
     assert support_radius(0.012) == pytest.approx(0.0577, abs=1e-4)
