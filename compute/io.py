@@ -71,7 +71,7 @@ def _read_ply(path: Path):
     from compute.plyio import PlyError, read_ply
 
     try:
-        c = read_ply(path)
+        c = read_ply(path, mmap=True)  # the columns are copied below, the map dropped
     except PlyError as e:
         raise InputError(str(e)) from None
     missing = [k for k in ("x", "y", "z") if k not in c]

@@ -52,8 +52,13 @@ def write_ply(path: str | Path, columns: dict[str, np.ndarray]) -> None:
         f.write(rec.tobytes())
 
 
-def read_ply(path: str | Path) -> dict[str, np.ndarray]:
-    """Read the vertex element of a PLY file -> {property name: (N,) array}."""
+def read_ply(path: str | Path, mmap: bool = False) -> dict[str, np.ndarray]:
+    """Read the vertex element of a PLY file -> {property name: (N,) array}.
+
+    ``mmap`` (binary files): the columns are views of a copy-on-write memory map of the
+    file instead of an array read from it, for a caller that copies the columns it needs
+    at once (the scan reader: one pass over 20 M points instead of two); the map must not
+    outlive the call if the file may be truncated meanwhile."""
     path = Path(path)
     with open(path, "rb") as f:
         first = f.readline()
@@ -104,9 +109,15 @@ def read_ply(path: str | Path) -> dict[str, np.ndarray]:
                     except ValueError:
                         raise PlyError(f"{path}: malformed ascii vertex rows") from None
                     return {p: arr[:, i].astype(t) for i, (p, t) in enumerate(props)}
-                rec = np.fromfile(f, dtype=dtype, count=count)  # straight into the array
-                if len(rec) < count:
-                    raise PlyError(f"{path}: truncated: {len(rec)} of {count} vertices present")
+                have = (path.stat().st_size - f.tell()) // dtype.itemsize if dtype.itemsize else count
+                if have < count:
+                    raise PlyError(f"{path}: truncated: {max(have, 0)} of {count} vertices present")
+                if count == 0:
+                    return {p: np.zeros(0, dtype=np.dtype(t).newbyteorder("=")) for p, t in props}
+                if mmap:  # copy-on-write: writable columns, the file never changes
+                    rec = np.memmap(path, dtype=dtype, mode="c", offset=f.tell(), shape=(count,))
+                else:
+                    rec = np.fromfile(f, dtype=dtype, count=count)  # straight into the array
                 # native-order columns are views of the one record array (no copy)
                 return {p: rec[p] if rec[p].dtype.isnative else rec[p].astype(rec[p].dtype.newbyteorder("="))
                         for p, _ in props}

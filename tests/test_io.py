@@ -152,3 +152,20 @@ def test_read_stage_local_frame(tmp_path, cloud):
     assert np.abs(ctx.raw_xyz).max() < 100
     np.testing.assert_allclose(ctx.to_input_frame(ctx.raw_xyz), xyz, rtol=0, atol=1e-9)
     assert ctx.result.input.points_raw == 500 and ctx.result.input.frame_offset == ctx.offset.tolist()
+
+
+def test_ply_memory_map_reads_the_same_columns_and_leaves_the_file(tmp_path):
+    from compute.plyio import read_ply, write_ply
+
+    rng = np.random.default_rng(5)
+    cols = {"x": rng.normal(size=1000) + 402310.0, "y": rng.normal(size=1000), "z": rng.normal(size=1000),
+            "intensity": rng.random(1000).astype(np.float32), "label": rng.integers(0, 9, 1000).astype(np.int32)}
+    path = tmp_path / "s.ply"
+    write_ply(path, cols)
+    before = path.read_bytes()
+    mapped, read = read_ply(path, mmap=True), read_ply(path)
+    for k, v in cols.items():
+        assert np.array_equal(mapped[k], v) and np.array_equal(read[k], v)
+    mapped["x"][:] = 0.0  # copy-on-write: the columns are writable, the file unchanged
+    del mapped
+    assert path.read_bytes() == before
