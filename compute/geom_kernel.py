@@ -267,24 +267,86 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
                     ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
                     if ex * ex + ey * ey + ez * ez > best[k]:
                         continue
-                for j in range(start[pos], end[pos]):
-                    dx = data[j, 0] - px
-                    dy = data[j, 1] - py
-                    dz = data[j, 2] - pz
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 < best[k]:
-                        q = k
-                        while q > 0 and best[q - 1] > d2:
-                            best[q] = best[q - 1]
-                            q -= 1
-                        best[q] = d2
+                _scan_cell(data, start[pos], end[pos], px, py, pz, best, k)
             if best[k] > h * h:
                 out[i] = np.nan
                 continue
-            s = 0.0
-            for q in range(1, k + 1):
-                s += np.sqrt(best[q])
-            out[i] = s / k
+            out[i] = _mean_sqrt(best, k)
+
+
+@nb.njit(cache=True)
+def _scan_cell(data, j0, j1, px, py, pz, best, k):
+    """Insert the squared distances from (px, py, pz) to data[j0:j1] into ``best`` (k + 1,),
+    the k + 1 smallest so far in ascending order."""
+    for j in range(j0, j1):
+        dx = data[j, 0] - px
+        dy = data[j, 1] - py
+        dz = data[j, 2] - pz
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < best[k]:
+            q = k
+            while q > 0 and best[q - 1] > d2:
+                best[q] = best[q - 1]
+                q -= 1
+            best[q] = d2
+
+
+@nb.njit(cache=True)
+def _mean_sqrt(best, k):
+    """Mean of sqrt(best[1..k]): the k nearest others' mean distance (best[0] is the point)."""
+    s = 0.0
+    for q in range(1, k + 1):
+        s += np.sqrt(best[q])
+    return s / k
+
+
+@nb.njit(parallel=True, cache=True)
+def grid_knn_mean_far(data, keys, start, end, key3, dims, h, k, origin, rows, max_ring, out):
+    """``grid_knn_mean`` for the points rows (Q,) (positions in the cell-sorted data) it
+    left NaN: cube shells of cells R = 1, 2, ... around the point's cell, until its k-th
+    distance is <= R h (every point that near lies within R cells: exact) or the shells
+    cover the grid; NaN stays where R would pass ``max_ring``. Writes out[rows]."""
+    pad = 1e-6
+    big = max(dims[0], max(dims[1], dims[2]))
+    for t in nb.prange(len(rows)):
+        i = rows[t]
+        c = np.searchsorted(start, i, side="right") - 1  # the point's cell
+        ci, cj, ck = key3[c, 0], key3[c, 1], key3[c, 2]
+        px, py, pz = data[i, 0], data[i, 1], data[i, 2]
+        best = np.full(k + 1, np.inf)
+        _scan_cell(data, start[c], end[c], px, py, pz, best, k)
+        out[i] = np.nan
+        for r in range(1, max_ring + 1):
+            for di in range(-r, r + 1):
+                ii = ci + di
+                if ii < 0 or ii >= dims[0]:
+                    continue
+                for dj in range(-r, r + 1):
+                    jj = cj + dj
+                    if jj < 0 or jj >= dims[1]:
+                        continue
+                    side = abs(di) == r or abs(dj) == r  # on the shell: the whole column
+                    step = 1 if side else 2 * r
+                    for dk in range(-r, r + 1, step):
+                        kk = ck + dk
+                        if kk < 0 or kk >= dims[2]:
+                            continue
+                        key = (ii * dims[1] + jj) * dims[2] + kk
+                        pos = np.searchsorted(keys, key)
+                        if pos >= len(keys) or keys[pos] != key:
+                            continue
+                        bx = origin[0] + ii * h
+                        by = origin[1] + jj * h
+                        bz = origin[2] + kk * h
+                        ex = max(0.0, bx - pad - px, px - (bx + h + pad))
+                        ey = max(0.0, by - pad - py, py - (by + h + pad))
+                        ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
+                        if ex * ex + ey * ey + ez * ez > best[k]:
+                            continue
+                        _scan_cell(data, start[pos], end[pos], px, py, pz, best, k)
+            if best[k] <= (r * h) ** 2 or r >= big:
+                out[i] = _mean_sqrt(best, k)
+                break
 
 
 @nb.njit(parallel=True, cache=True)

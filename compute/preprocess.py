@@ -81,10 +81,11 @@ def knn_mean_distance_reference(xyz: np.ndarray, k: int, workers: int = -1) -> n
 def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.ndarray:
     """``knn_mean_distance_reference`` on a grid of cells (numba, all cores), exact.
 
-    ``cell`` (m, default from the point spacing: ``_grid_cell``) bounds the search; points
+    ``cell`` (m, default from the point spacing: ``_grid_cell``) sets the grid; points
     whose k-th neighbour is farther than a cell (isolated points, often the outliers
-    themselves) are answered by a KD-tree."""
-    from compute.geom_kernel import grid_knn_mean
+    themselves) search wider shells of cells (``grid_knn_mean_far``, up to FAR_RINGS
+    cells away), and those still without an answer ask a KD-tree."""
+    from compute.geom_kernel import grid_knn_mean, grid_knn_mean_far
     from compute.neighbours import sorted_cells
 
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
@@ -92,13 +93,21 @@ def knn_mean_distance(xyz: np.ndarray, k: int, cell: float | None = None) -> np.
     lo, dims = _voxel_dims(xyz, cell)
     g = sorted_cells(xyz, cell, lo, dims)
     out_sorted = np.empty(len(xyz))
-    grid_knn_mean(xyz[g.order], g.keys, g.start, g.end, g.key3, dims, cell, int(k), g.lo, out_sorted)
+    data = xyz[g.order]
+    grid_knn_mean(data, g.keys, g.start, g.end, g.key3, dims, cell, int(k), g.lo, out_sorted)
+    far = np.flatnonzero(np.isnan(out_sorted))
+    if len(far):  # wider shells of the same grid (s201: 39 k of 3.0 M centroids, all answered)
+        grid_knn_mean_far(data, g.keys, g.start, g.end, g.key3, dims, cell, int(k), g.lo, far,
+                          FAR_RINGS, out_sorted)
     out = np.empty(len(xyz))
     out[g.order] = out_sorted
     far = np.flatnonzero(np.isnan(out))
     if len(far):
         out[far] = _kd_knn_mean(xyz, xyz[far], k)
     return out
+
+
+FAR_RINGS = 16  # shells of cells ``knn_mean_distance`` searches before asking a KD-tree
 
 
 def _grid_cell(xyz: np.ndarray, k: int) -> float:
