@@ -136,6 +136,7 @@ class JointPlanesConfig:
     outline_cell_factor: float = 1.2  # cells outline (and every pass's area): cell edge = factor x spacing
     min_area_m2: float = 0.05  # drop planes with a smaller outline area (fragments)
     passes: int = 2  # plane extraction passes; later ones grow about the planes' set means
+    first_pass_share: float = 0.5  # passes before the last (set means only) take this share of the points
     relabel_iterations: int = 30  # EM iterations: set means from their planes (joints.mixture_planes)
     set_max_kappa: float = 100.0  # ... a set's Fisher K there is capped (no tighter than ~6 deg)
     background_share: float = 0.1  # ... initial share of planes belonging to no set
@@ -155,6 +156,8 @@ class JointPlanesConfig:
         _check(0.25 <= self.outline_cell_factor <= 10, "joint_planes.outline_cell_factor",
                self.outline_cell_factor, "0.25..10 (x spacing)")
         _check(0 <= self.workers <= 256, "joint_planes.workers", self.workers, "0..256")
+        _check(0.05 <= self.first_pass_share <= 1, "joint_planes.first_pass_share", self.first_pass_share,
+               "0.05..1")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
         _check(self.seam_spacing_factor == 0 or 1 <= self.seam_spacing_factor <= 20,
                "joint_planes.seam_spacing_factor", self.seam_spacing_factor, "0 (off) or 1..20")

@@ -872,7 +872,13 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
         members = {int(k): np.flatnonzero(grown == k) for k in ok}
         last = it == passes - 1  # only the final planes need outlines
-        jobs = {k: (xyz[m], means[k], cfg, link_r, min_pts, ps, ctx.normals[m], sigma, last)
+        lr, mp, sp = link_r, min_pts, ps
+        if not last and cfg.first_pass_share < 1:  # means only: a seeded share of the points
+            rng = np.random.default_rng(it)
+            members = {k: m[rng.random(len(m)) < cfg.first_pass_share] for k, m in members.items()}
+            dens = np.sqrt(1.0 / cfg.first_pass_share)  # spacing grows by this
+            lr, mp, sp = link_r * dens, max(10, int(round(min_pts * cfg.first_pass_share))), ps * dens
+        jobs = {k: (xyz[m], means[k], cfg, lr, mp, sp, ctx.normals[m], sigma, last)
                 for k, m in members.items()}
         found_by_set: dict[int, list[PlaneFit]] = {}
         for k, found in pool.map_sets(jobs, ctx.check_cancel):

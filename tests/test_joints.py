@@ -199,6 +199,18 @@ def test_bedding_and_sub_vertical_facets(tmp_path):
         assert np.abs(c - [402310.0, 7005120.0, -1240.0]).max() < 10  # input frame
 
 
+def test_first_pass_on_a_share_of_the_points_gives_the_same_sets_and_planes(tmp_path):
+    """The first pass only feeds the set means; half the points (link, spacing and size
+    scaled) give the same sets and final planes as all of them."""
+    xyz, _, _, _ = facets([(10, 200), (86, 20), (55, 300)], kappa=400, seed=3)
+    half, _ = _run(tmp_path, xyz, joint_planes__first_pass_share=0.5)
+    full, _ = _run(tmp_path, xyz, joint_planes__first_pass_share=1.0)
+    assert len(half.sets) == len(full.sets) == 3
+    for a, b in zip(half.sets, full.sets):
+        assert ori.axial_angle_deg(a.normal, b.normal) < 0.2 and a.plane_count == b.plane_count
+    assert [p.point_count for p in half.planes] == [p.point_count for p in full.planes]
+
+
 def test_curved_smooth_surface_gives_no_sets(tmp_path):
     """Shotcrete-like: a smooth arched back and walls, planar locally but not a joint face."""
     rng = np.random.default_rng(4)
