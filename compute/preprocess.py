@@ -247,8 +247,32 @@ def cloth_floor(xyz: np.ndarray, resolution: float, iterations: int = 500, thres
     with threadpool_limits(1, user_api="openmp"):
         csf.do_filtering(ground, rest, False)
     mask = np.zeros(len(xyz), dtype=bool)
-    mask[np.asarray(ground, dtype=np.int64)] = True
+    mask[_vec_int_array(ground)] = True
     return mask
+
+
+def _vec_int_array(v) -> np.ndarray:
+    """Copy of a SWIG ``std::vector<int>`` (CSF.VecInt) as int64 (n,).
+
+    Iterating it from Python costs ~0.7 s per million indices; the vector's own buffer
+    (libstdc++ layout: begin and end pointers first) is read instead when its length and
+    end values agree with the wrapper's, else the plain iteration."""
+    import ctypes
+
+    n = len(v)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    try:
+        at = int(v.this)
+        begin = ctypes.c_void_p.from_address(at).value
+        end = ctypes.c_void_p.from_address(at + ctypes.sizeof(ctypes.c_void_p)).value
+        if begin and end and end - begin == n * ctypes.sizeof(ctypes.c_int):
+            a = np.ctypeslib.as_array((ctypes.c_int * n).from_address(begin)).astype(np.int64)
+            if a[0] == v[0] and a[-1] == v[n - 1] and a[n // 2] == v[n // 2]:
+                return a
+    except (TypeError, ValueError, AttributeError):
+        pass
+    return np.fromiter(v, dtype=np.int64, count=n)
 
 
 def wall_foot(xyz: np.ndarray, floor: np.ndarray, radius: float = 0.1, cell: float = 0.25,

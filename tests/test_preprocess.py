@@ -155,3 +155,19 @@ def test_cloth_floor_is_deterministic():
     masks = [cloth_floor(xyz, resolution=0.1, iterations=300, threshold=0.1) for _ in range(4)]
     for m in masks[1:]:
         assert np.array_equal(m, masks[0])
+
+
+def test_csf_index_vector_copied_exactly():
+    import CSF
+
+    from compute.preprocess import _vec_int_array
+
+    rng = np.random.default_rng(4)
+    want = rng.integers(0, 2**31 - 1, 5000)
+    v = CSF.VecInt()
+    for i in want:
+        v.push_back(int(i))
+    got = _vec_int_array(v)
+    assert got.dtype == np.int64 and np.array_equal(got, want)
+    assert np.array_equal(got, np.fromiter(v, dtype=np.int64))
+    assert _vec_int_array(CSF.VecInt()).shape == (0,)
