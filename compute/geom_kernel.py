@@ -205,31 +205,47 @@ def radix_argsort(keys, bits):
     return idx
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def group_sorted(keys, order, xyz):
-    """Voxels of points sorted by key: -> (inverse (N,), counts (V,), centroids (V, 3))."""
+    """Voxels of points sorted by key: -> (inverse (N,), counts (V,), centroids (V, 3)).
+
+    keys (N,) per point, order (N,) a stable argsort of them, xyz (N, 3). The runs of equal
+    keys are found in parallel, then each voxel's sum is taken by one iteration over its
+    run: in increasing point index (the sort is stable), the order of a plain loop over
+    the points, so the centroids are the same to the bit."""
     n = len(order)
-    inv = np.empty(n, np.int64)
+    head = np.empty(n, np.bool_)
+    for t in nb.prange(n):
+        head[t] = t == 0 or keys[order[t]] != keys[order[t - 1]]
     nv = 0
-    prev = -1
     for t in range(n):
-        k = keys[order[t]]
-        if t == 0 or k != prev:
+        if head[t]:
             nv += 1
-            prev = k
-        inv[order[t]] = nv - 1
-    counts = np.zeros(nv, np.int64)
-    cent = np.zeros((nv, 3))
-    for i in range(n):
-        g = inv[i]
-        counts[g] += 1
-        cent[g, 0] += xyz[i, 0]
-        cent[g, 1] += xyz[i, 1]
-        cent[g, 2] += xyz[i, 2]
-    for g in range(nv):
-        cent[g, 0] /= counts[g]
-        cent[g, 1] /= counts[g]
-        cent[g, 2] /= counts[g]
+    start = np.empty(nv + 1, np.int64)
+    g = 0
+    for t in range(n):
+        if head[t]:
+            start[g] = t
+            g += 1
+    start[nv] = n
+    inv = np.empty(n, np.int64)
+    counts = np.empty(nv, np.int64)
+    cent = np.empty((nv, 3))
+    for g in nb.prange(nv):
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for t in range(start[g], start[g + 1]):
+            i = order[t]
+            inv[i] = g
+            sx += xyz[i, 0]
+            sy += xyz[i, 1]
+            sz += xyz[i, 2]
+        c = start[g + 1] - start[g]
+        counts[g] = c
+        cent[g, 0] = sx / c
+        cent[g, 1] = sy / c
+        cent[g, 2] = sz / c
     return inv, counts, cent
 
 
