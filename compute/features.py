@@ -55,6 +55,8 @@ def compute_features(xyz: np.ndarray, radius: float, query: np.ndarray | None = 
     ``xyz`` (N, 3) within ``radius`` m. ``workers``: threads (0 = all cores)."""
     import numba as nb
 
+    from compute.neighbours import cell_order
+
     data = np.ascontiguousarray(xyz, dtype=np.float64)
     q = data if query is None else np.ascontiguousarray(query, dtype=np.float64)
     Q = len(q)
@@ -67,19 +69,19 @@ def compute_features(xyz: np.ndarray, radius: float, query: np.ndarray | None = 
     lo = np.minimum(data.min(axis=0), q.min(axis=0)) - radius
     dims = (np.floor((np.maximum(data.max(axis=0), q.max(axis=0)) - lo) / radius) + 1).astype(np.int64)
 
-    def cells(p):
-        ijk = np.floor((p - lo) / radius).astype(np.int64)
-        return ijk, (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-
-    _, dk = cells(data)
-    order = np.argsort(dk, kind="stable")
+    # cell keys and their stable order (parallel keys and radix sort; the same as numpy's
+    # floor, key arithmetic and argsort(kind="stable")); the query side reuses them when
+    # the query is the cloud itself
+    dk, order = cell_order(data, float(radius), lo, dims)
     sdata = data[order]
     dkeys, dstart, dcount = np.unique(dk[order], return_index=True, return_counts=True)
-    qijk, qk = cells(q)
-    qorder = np.argsort(qk, kind="stable")
-    qkeys, qstart = np.unique(qk[qorder], return_index=True)
+    if query is None:
+        qk, qorder, qkeys, qstart = dk, order, dkeys, dstart
+    else:
+        qk, qorder = cell_order(q, float(radius), lo, dims)
+        qkeys, qstart = np.unique(qk[qorder], return_index=True)
     qcell_start = np.append(qstart, Q).astype(np.int64)
-    qkey3 = qijk[qorder[qstart]]
+    qkey3 = np.stack([qkeys // (dims[1] * dims[2]), (qkeys // dims[2]) % dims[1], qkeys % dims[2]], axis=1)
     from compute.features_kernel import grid_features as run
 
     old = nb.get_num_threads()
