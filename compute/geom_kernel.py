@@ -259,7 +259,6 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
     <= h; otherwise the point gets NaN (the caller asks a KD-tree). Its own cell is searched
     first; a neighbour cell whose box lies farther than the k-th distance so far is skipped
     (it cannot hold a nearer point, so the result is the same)."""
-    pad = 1e-6  # boxes grown by this (m) against rounding in the cell index
     for c in nb.prange(len(keys)):
         cells = np.empty(27, np.int64)
         m = neighbour_cells(key3[c, 0], key3[c, 1], key3[c, 2], dims, keys, -1, cells)
@@ -274,20 +273,27 @@ def grid_knn_mean(data, keys, start, end, key3, dims, h, k, origin, out):
             best[:] = np.inf  # the k + 1 smallest squared distances, self included
             for b in range(m):
                 pos = cells[b]
-                if b > 0:
-                    bx = origin[0] + key3[pos, 0] * h
-                    by = origin[1] + key3[pos, 1] * h
-                    bz = origin[2] + key3[pos, 2] * h
-                    ex = max(0.0, bx - pad - px, px - (bx + h + pad))
-                    ey = max(0.0, by - pad - py, py - (by + h + pad))
-                    ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
-                    if ex * ex + ey * ey + ez * ez > best[k]:
-                        continue
+                if b > 0 and _box_d2(origin, key3[pos, 0], key3[pos, 1], key3[pos, 2], h, px, py, pz) > best[k]:
+                    continue
                 _scan_cell(data, start[pos], end[pos], px, py, pz, best, k)
             if best[k] > h * h:
                 out[i] = np.nan
                 continue
             out[i] = _mean_sqrt(best, k)
+
+
+@nb.njit(cache=True)
+def _box_d2(origin, i, j, k, h, px, py, pz):
+    """Squared distance from (px, py, pz) to cell (i, j, k) (edge h, grid corner origin
+    (3,)), its box grown by 1e-6 m against rounding in the cell index."""
+    pad = 1e-6
+    bx = origin[0] + i * h
+    by = origin[1] + j * h
+    bz = origin[2] + k * h
+    ex = max(0.0, bx - pad - px, px - (bx + h + pad))
+    ey = max(0.0, by - pad - py, py - (by + h + pad))
+    ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
+    return ex * ex + ey * ey + ez * ez
 
 
 @nb.njit(cache=True)
@@ -322,7 +328,6 @@ def grid_knn_mean_far(data, keys, start, end, key3, dims, h, k, origin, rows, ma
     left NaN: cube shells of cells R = 1, 2, ... around the point's cell, until its k-th
     distance is <= R h (every point that near lies within R cells: exact) or the shells
     cover the grid; NaN stays where R would pass ``max_ring``. Writes out[rows]."""
-    pad = 1e-6
     big = max(dims[0], max(dims[1], dims[2]))
     for t in nb.prange(len(rows)):
         i = rows[t]
@@ -351,13 +356,7 @@ def grid_knn_mean_far(data, keys, start, end, key3, dims, h, k, origin, rows, ma
                         pos = np.searchsorted(keys, key)
                         if pos >= len(keys) or keys[pos] != key:
                             continue
-                        bx = origin[0] + ii * h
-                        by = origin[1] + jj * h
-                        bz = origin[2] + kk * h
-                        ex = max(0.0, bx - pad - px, px - (bx + h + pad))
-                        ey = max(0.0, by - pad - py, py - (by + h + pad))
-                        ez = max(0.0, bz - pad - pz, pz - (bz + h + pad))
-                        if ex * ex + ey * ey + ez * ez > best[k]:
+                        if _box_d2(origin, ii, jj, kk, h, px, py, pz) > best[k]:
                             continue
                         _scan_cell(data, start[pos], end[pos], px, py, pz, best, k)
             if best[k] <= (r * h) ** 2 or r >= big:
