@@ -206,13 +206,15 @@ def radix_argsort(keys, bits):
 
 
 @nb.njit(parallel=True, cache=True)
-def group_sorted(keys, order, xyz):
-    """Voxels of points sorted by key: -> (inverse (N,), counts (V,), centroids (V, 3)).
+def group_sorted(keys, order, xyz, values):
+    """Voxels of points sorted by key: -> (inverse (N,), counts (V,), centroids (V, 3),
+    value sums (V,)).
 
-    keys (N,) per point, order (N,) a stable argsort of them, xyz (N, 3). The runs of equal
-    keys are found in parallel, then each voxel's sum is taken by one iteration over its
-    run: in increasing point index (the sort is stable), the order of a plain loop over
-    the points, so the centroids are the same to the bit."""
+    keys (N,) per point, order (N,) a stable argsort of them, xyz (N, 3), values (N,) a
+    per-point scalar to sum per voxel (or empty: sums 0). The runs of equal keys are found
+    in parallel, then each voxel's sums are taken by one iteration over its run: in
+    increasing point index (the sort is stable), the order of a plain loop over the
+    points, so centroids and sums are the same to the bit."""
     n = len(order)
     head = np.empty(n, np.bool_)
     for t in nb.prange(n):
@@ -231,22 +233,28 @@ def group_sorted(keys, order, xyz):
     inv = np.empty(n, np.int64)
     counts = np.empty(nv, np.int64)
     cent = np.empty((nv, 3))
+    sums = np.zeros(nv)
+    has_values = len(values) == n and n > 0
     for g in nb.prange(nv):
         sx = 0.0
         sy = 0.0
         sz = 0.0
+        sv = 0.0
         for t in range(start[g], start[g + 1]):
             i = order[t]
             inv[i] = g
             sx += xyz[i, 0]
             sy += xyz[i, 1]
             sz += xyz[i, 2]
+            if has_values:
+                sv += values[i]
         c = start[g + 1] - start[g]
         counts[g] = c
         cent[g, 0] = sx / c
         cent[g, 1] = sy / c
         cent[g, 2] = sz / c
-    return inv, counts, cent
+        sums[g] = sv
+    return inv, counts, cent, sums
 
 
 @nb.njit(parallel=True, cache=True)
@@ -401,9 +409,10 @@ def bounds(xyz, chunks):
 
 
 @nb.njit(parallel=True, cache=True)
-def keep_by_voxel(xyz, inv, keep_voxel, chunks):
+def keep_by_voxel(xyz, inv, keep_voxel, chunks, values):
     """Rows of xyz (N, 3) whose voxel inv[i] is kept (keep_voxel (V,) bool), in order ->
-    (M, 3), the same as xyz[keep_voxel[inv]]; ``chunks`` parallel pieces."""
+    ((M, 3), the same as xyz[keep_voxel[inv]]; values (N,) alike, or empty if values is
+    empty); ``chunks`` parallel pieces."""
     n = len(xyz)
     size = (n + chunks - 1) // chunks
     counts = np.zeros(chunks + 1, np.int64)
@@ -416,6 +425,8 @@ def keep_by_voxel(xyz, inv, keep_voxel, chunks):
     for c in range(chunks):
         counts[c + 1] += counts[c]
     out = np.empty((counts[chunks], 3))
+    has_values = len(values) == n and n > 0
+    out_values = np.empty(counts[chunks] if has_values else 0, values.dtype)
     for c in nb.prange(chunks):
         t = counts[c]
         for i in range(c * size, min(n, (c + 1) * size)):
@@ -423,8 +434,10 @@ def keep_by_voxel(xyz, inv, keep_voxel, chunks):
                 out[t, 0] = xyz[i, 0]
                 out[t, 1] = xyz[i, 1]
                 out[t, 2] = xyz[i, 2]
+                if has_values:
+                    out_values[t] = values[i]
                 t += 1
-    return out
+    return out, out_values
 
 
 @nb.njit(cache=True)

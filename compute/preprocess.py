@@ -47,16 +47,27 @@ def _voxel_dims(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
 def voxel_grid(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``voxel_grid_reference``, same output, in numba: keys in one parallel pass, a radix
     argsort, one grouping pass (no (N, 3) temporaries; ~3x faster on 20 M points)."""
+    return voxel_grid_mean(xyz, size, None)[:3]
+
+
+def voxel_grid_mean(xyz: np.ndarray, size: float, values: np.ndarray | None):
+    """``voxel_grid`` plus ``voxel_mean(values, inv, counts)`` (None without values), the
+    sums taken in the same grouping pass -> (centroids, inverse, counts, means)."""
     from compute.geom_kernel import group_sorted
     from compute.neighbours import cell_order
 
     xyz = np.ascontiguousarray(xyz, dtype=np.float64)
     if len(xyz) == 0:
-        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        e = np.zeros(0, dtype=np.int64)
+        return np.zeros((0, 3)), e, e, None if values is None else np.zeros(0, dtype=np.float32)
     lo, dims = _voxel_dims(xyz, size)
     key, order = cell_order(xyz, size, lo, dims)
-    inv, counts, cent = group_sorted(key, order, xyz)
-    return cent, inv, counts
+    if values is None:
+        vals = np.zeros(0, dtype=np.float32)
+    else:  # float32 (scan intensities) as it is, summed in float64 like np.bincount's weights
+        vals = np.ascontiguousarray(values, dtype=np.float32 if values.dtype == np.float32 else np.float64)
+    inv, counts, cent, sums = group_sorted(key, order, xyz, vals)
+    return cent, inv, counts, None if values is None else (sums / counts).astype(np.float32)
 
 
 def voxel_mean(values: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -325,7 +336,7 @@ def outlier_stage(ctx, cfg) -> None:
     """Statistical outlier removal on voxel centroids -> ctx.clean_xyz (full resolution)."""
     raw = _raw(ctx)
     ctx.progress("outliers", 0.1, f"voxel grid {cfg.grid_m} m on {len(raw):,} points")
-    cent, inv, counts = voxel_grid(raw, cfg.grid_m)
+    cent, inv, counts, inten_v = voxel_grid_mean(raw, cfg.grid_m, ctx.raw_intensity)
     ctx.check_cancel()
     ctx.progress("outliers", 0.5, f"outlier test on {len(cent):,} voxel centroids")
     # centroids of a grid_m grid lie ~grid_m apart: a 3-cell search holds their k neighbours
@@ -333,9 +344,11 @@ def outlier_stage(ctx, cfg) -> None:
     ctx.check_cancel()
     from compute.geom_kernel import keep_by_voxel
 
-    ctx.clean_xyz = keep_by_voxel(raw, inv, keep_v, 64)  # = raw[keep_v[inv]], in parallel
-    ctx.clean_intensity = None if ctx.raw_intensity is None else ctx.raw_intensity[keep_v[inv]]
-    inten = None if ctx.raw_intensity is None else voxel_mean(ctx.raw_intensity, inv, counts)[keep_v]
+    # = raw[keep_v[inv]] and raw_intensity[keep_v[inv]], in parallel, in one pass
+    ri = ctx.raw_intensity
+    ctx.clean_xyz, ci = keep_by_voxel(raw, inv, keep_v, 64, np.zeros(0, np.float32) if ri is None else ri)
+    ctx.clean_intensity = None if ri is None else ci
+    inten = None if inten_v is None else inten_v[keep_v]
     # the voxel stage reuses these centroids when it uses the same grid
     ctx.extra["voxel_cache"] = (cfg.grid_m, cent[keep_v], inten)
     ctx.extra["outliers_removed"] = int(len(raw) - len(ctx.clean_xyz))

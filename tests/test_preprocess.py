@@ -41,6 +41,22 @@ def test_grid_knn_distance_equals_kd_tree(cell):
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_voxel_grid_mean_equals_voxel_mean(dtype):
+    from compute.preprocess import voxel_grid_mean, voxel_mean
+
+    rng = np.random.default_rng(6)
+    xyz = _surface(20000)
+    values = rng.random(len(xyz)).astype(dtype) * 1000
+    cent, inv, cnt, mean = voxel_grid_mean(xyz, 0.02, values)
+    ref = voxel_grid_reference(xyz, 0.02)
+    assert all(np.array_equal(a, b) for a, b in zip((cent, inv, cnt), ref))
+    assert mean.dtype == np.float32 and np.array_equal(mean, voxel_mean(values, inv, cnt))
+    assert voxel_grid_mean(xyz, 0.02, None)[3] is None
+    e = voxel_grid_mean(np.zeros((0, 3)), 0.02, np.zeros(0, dtype))
+    assert e[0].shape == (0, 3) and e[3].shape == (0,)
+
+
 def test_keep_by_voxel_equals_boolean_indexing():
     from compute.geom_kernel import keep_by_voxel
 
@@ -48,8 +64,12 @@ def test_keep_by_voxel_equals_boolean_indexing():
     xyz = _surface(5000)
     _, inv, cnt = voxel_grid(xyz, 0.05)
     keep = rng.random(len(cnt)) > 0.3
+    values = rng.random(len(xyz)).astype(np.float32)
     for chunks in (1, 7, 64):
-        assert (keep_by_voxel(xyz, inv, keep, chunks) == xyz[keep[inv]]).all()
+        out, none = keep_by_voxel(xyz, inv, keep, chunks, np.zeros(0, np.float32))
+        assert (out == xyz[keep[inv]]).all() and none.shape == (0,)
+        out, kept = keep_by_voxel(xyz, inv, keep, chunks, values)
+        assert (out == xyz[keep[inv]]).all() and (kept == values[keep[inv]]).all()
 
 
 def test_outliers_removed_surface_kept():
