@@ -55,7 +55,7 @@ def compute_features(xyz: np.ndarray, radius: float, query: np.ndarray | None = 
     ``xyz`` (N, 3) within ``radius`` m. ``workers``: threads (0 = all cores)."""
     import numba as nb
 
-    from compute.neighbours import cell_order
+    from compute.neighbours import sorted_cells
 
     data = np.ascontiguousarray(xyz, dtype=np.float64)
     q = data if query is None else np.ascontiguousarray(query, dtype=np.float64)
@@ -69,27 +69,19 @@ def compute_features(xyz: np.ndarray, radius: float, query: np.ndarray | None = 
     lo = np.minimum(data.min(axis=0), q.min(axis=0)) - radius
     dims = (np.floor((np.maximum(data.max(axis=0), q.max(axis=0)) - lo) / radius) + 1).astype(np.int64)
 
-    # cell keys and their stable order (parallel keys and radix sort; the same as numpy's
-    # floor, key arithmetic and argsort(kind="stable")); the query side reuses them when
-    # the query is the cloud itself
-    dk, order = cell_order(data, float(radius), lo, dims)
-    sdata = data[order]
-    dkeys, dstart, dcount = np.unique(dk[order], return_index=True, return_counts=True)
-    if query is None:
-        qk, qorder, qkeys, qstart = dk, order, dkeys, dstart
-    else:
-        qk, qorder = cell_order(q, float(radius), lo, dims)
-        qkeys, qstart = np.unique(qk[qorder], return_index=True)
-    qcell_start = np.append(qstart, Q).astype(np.int64)
-    qkey3 = np.stack([qkeys // (dims[1] * dims[2]), (qkeys // dims[2]) % dims[1], qkeys % dims[2]], axis=1)
+    # points sorted by cell (parallel keys and radix sort: the same order as numpy's
+    # argsort(kind="stable")); the query side is the same grid when the query is the cloud
+    g = sorted_cells(data, float(radius), lo, dims)
+    qg = g if query is None else sorted_cells(q, float(radius), lo, dims)
+    qcell_start = np.append(qg.start, Q).astype(np.int64)
     from compute.features_kernel import grid_features as run
 
     old = nb.get_num_threads()
     if workers and workers > 0:
         nb.set_num_threads(min(workers, nb.config.NUMBA_NUM_THREADS))
     try:
-        run(sdata, dkeys, dstart.astype(np.int64), (dstart + dcount).astype(np.int64), q,
-            qorder.astype(np.int64), qcell_start, qkey3, dims, float(radius) ** 2, ev, nrm, cnt)
+        run(data[g.order], g.keys, g.start, g.end, q, qg.order.astype(np.int64), qcell_start, qg.key3,
+            dims, float(radius) ** 2, ev, nrm, cnt)
     finally:
         nb.set_num_threads(old)
     return _derived(ev, nrm, cnt)
