@@ -628,7 +628,8 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         if bow(uv, d @ f.normal) > cfg.max_bow_m:
             continue
         if not outline:
-            f.area = cells_area(*plane_cells(uv, cell)[::2]) if len(uv) else 0.0
+            grid, _, used = plane_cells(uv, cell)
+            f.area = cells_area(grid, used)
             if f.area >= cfg.min_area_m2:
                 out.append(f)
             continue

@@ -71,7 +71,8 @@ def voxel_grid_mean(xyz: np.ndarray, size: float, values: np.ndarray | None):
 
 
 def voxel_mean(values: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Per-voxel mean of a per-point scalar (N,) -> (V,) float32."""
+    """Per-voxel mean of a per-point scalar (N,) -> (V,) float32 (plain numpy; the
+    reference for the sums ``voxel_grid_mean`` takes in its grouping pass)."""
     return (np.bincount(inv, weights=values, minlength=len(counts)) / counts).astype(np.float32)
 
 
@@ -209,7 +210,8 @@ def _nearest_kept(tree, keep: np.ndarray, q: np.ndarray, kept_xyz: np.ndarray) -
     if len(todo) > _BRUTE_ROWS:
         d, _ = spacing_tree(kept_xyz).query(pts[todo], k=2, workers=-1)
         out[todo] = d[:, 1]
-    for t in todo if len(todo) <= _BRUTE_ROWS else ():
+        return out
+    for t in todo:
         d2 = ((kept_xyz - pts[t]) ** 2).sum(axis=1)
         d2[q[t]] = np.inf  # itself (a duplicate elsewhere still counts, at 0)
         out[t] = np.sqrt(d2.min()) if len(d2) > 1 else np.nan
@@ -365,9 +367,7 @@ def voxel_stage(ctx, cfg) -> None:
     src_i = ctx.clean_intensity if ctx.clean_xyz is not None else ctx.raw_intensity
     if ctx.clean_xyz is None:  # outlier stage disabled: the raw cloud is the clean cloud
         ctx.clean_xyz, ctx.clean_intensity = src, src_i
-    cent, inv, counts = voxel_grid(src, cfg.size_m)
-    ctx.xyz = cent
-    ctx.intensity = None if src_i is None else voxel_mean(src_i, inv, counts)
+    ctx.xyz, _, _, ctx.intensity = voxel_grid_mean(src, cfg.size_m, src_i)
 
 
 def processed(ctx) -> np.ndarray:
