@@ -780,18 +780,33 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     return out, means
 
 
-def _set_planes_job(args) -> list[PlaneFit]:
-    """``set_planes`` on one set's packed arguments, on one BLAS thread (pool workers)."""
+_WORKER_ARRAYS: tuple = ()  # (xyz (N, 3), normals (N, 3)) in a pool worker (``_worker_init``)
+
+
+def _set_planes_job(args, arrays: tuple | None = None) -> list[PlaneFit]:
+    """``set_planes`` on one set's packed arguments, on one BLAS thread. The set's points
+    come as indices into ``arrays`` = (xyz (N, 3), normals (N, 3)); in a pool worker
+    those are the arrays it inherited (``_worker_init``)."""
     from threadpoolctl import threadpool_limits
 
-    p, mean, cfg, link_r, min_pts, ps, pn, sigma, outline = args
+    members, mean, cfg, link_r, min_pts, ps, sigma, outline = args
+    xyz, normals = _WORKER_ARRAYS if arrays is None else arrays
     with threadpool_limits(1):
-        return set_planes(p, mean, cfg, link_r, min_pts, ps, pn=pn, sigma=sigma, outline=outline)
+        return set_planes(xyz[members], mean, cfg, link_r, min_pts, ps, pn=normals[members], sigma=sigma,
+                          outline=outline)
+
+
+def _worker_init(parent_pid: int, arrays: tuple) -> None:
+    """Pool worker initializer: keep the parent's point arrays (inherited by the fork, not
+    pickled: a job then carries only its set's indices) and die with the parent."""
+    global _WORKER_ARRAYS
+    _WORKER_ARRAYS = arrays
+    _die_with_parent(parent_pid)
 
 
 def _die_with_parent(parent_pid: int) -> None:
-    """Pool worker initializer: SIGKILL this process when its parent dies (Linux
-    PR_SET_PDEATHSIG), e.g. a service worker killed for ignoring a cancel."""
+    """SIGKILL this process when its parent dies (Linux PR_SET_PDEATHSIG), e.g. a service
+    worker killed for ignoring a cancel."""
     import ctypes
     import signal
 
@@ -808,13 +823,15 @@ class _SetPool:
     usable core) when there are at least ``min_parallel`` plane-member points, else in this
     process. The sets are independent and the work is mostly small numpy calls under the
     GIL, so threads do not help. Workers are forked: no re-import of the caller's main
-    module (spawn and forkserver would re-run an unguarded script) and the parent's arrays
-    are shared copy-on-write; a worker runs only serial numpy/scipy/numba code, none of
-    the thread pools (numba parallel, OpenMP) that are unsafe after a fork."""
+    module (spawn and forkserver would re-run an unguarded script) and ``arrays`` (xyz
+    (N, 3), normals (N, 3)) are shared copy-on-write, so a job sends only its set's point
+    indices; a worker runs only serial numpy/scipy/numba code, none of the thread pools
+    (numba parallel, OpenMP) that are unsafe after a fork."""
 
-    def __init__(self, workers: int, n_points: int, min_parallel: int = 300_000):
+    def __init__(self, workers: int, arrays: tuple, min_parallel: int = 300_000, n_points: int | None = None):
         n = workers if workers and workers > 0 else len(os.sched_getaffinity(0))
-        self.n = n if n_points >= min_parallel else 1
+        self.arrays = arrays
+        self.n = n if (len(arrays[0]) if n_points is None else n_points) >= min_parallel else 1
         self._ex = None
         self._daemonic = None  # this process, when it is daemonic (its flag is lifted meanwhile)
 
@@ -830,7 +847,7 @@ class _SetPool:
             if me.daemon:
                 self._daemonic, me.daemon = me, False
             self._ex = ProcessPoolExecutor(self.n, mp_context=mp.get_context("fork"),
-                                           initializer=_die_with_parent, initargs=(os.getpid(),))
+                                           initializer=_worker_init, initargs=(os.getpid(), self.arrays))
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -840,13 +857,13 @@ class _SetPool:
             self._daemonic.daemon = True
 
     def map_sets(self, jobs: dict, check_cancel):
-        """Yield (set, fits) for packed ``set_planes`` arguments per set, largest set first
-        (so the longest job starts at once); ``check_cancel`` runs between sets."""
+        """Yield (set, fits) for packed ``_set_planes_job`` arguments per set, largest set
+        first (so the longest job starts at once); ``check_cancel`` runs between sets."""
         order = sorted(jobs, key=lambda k: -len(jobs[k][0]))
         if self._ex is None:
             for k in order:
                 check_cancel()
-                yield k, _set_planes_job(jobs[k])
+                yield k, _set_planes_job(jobs[k], self.arrays)
             return
         from concurrent.futures import as_completed
 
@@ -854,6 +871,16 @@ class _SetPool:
         for fut in as_completed(futures):
             check_cancel()
             yield futures[fut], fut.result()
+
+
+def _members(label: np.ndarray, keys: np.ndarray) -> dict[int, np.ndarray]:
+    """Indices (ascending) of the entries of label (N,) equal to each key -> {key: (M,)};
+    one stable sort instead of a pass over label per key."""
+    order = np.argsort(label, kind="stable")
+    sorted_label = label[order]
+    lo = np.searchsorted(sorted_label, keys, side="left")
+    hi = np.searchsorted(sorted_label, keys, side="right")
+    return {int(k): order[a:b] for k, a, b in zip(keys, lo, hi)}
 
 
 def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
@@ -871,7 +898,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         ok = np.flatnonzero(np.isfinite(means[:, 0]))
         lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
         grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
-        members = {int(k): np.flatnonzero(grown == k) for k in ok}
+        members = _members(grown, ok)
         last = it == passes - 1  # only the final planes need outlines
         lr, mp, sp = link_r, min_pts, ps
         if not last and cfg.first_pass_share < 1:  # means only: a seeded share of the points
@@ -879,8 +906,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
             members = {k: m[rng.random(len(m)) < cfg.first_pass_share] for k, m in members.items()}
             dens = np.sqrt(1.0 / cfg.first_pass_share)  # spacing grows by this
             lr, mp, sp = link_r * dens, max(10, int(round(min_pts * cfg.first_pass_share))), ps * dens
-        jobs = {k: (xyz[m], means[k], cfg, lr, mp, sp, ctx.normals[m], sigma, last)
-                for k, m in members.items()}
+        jobs = {k: (m, means[k], cfg, lr, mp, sp, sigma, last) for k, m in members.items()}
         found_by_set: dict[int, list[PlaneFit]] = {}
         for k, found in pool.map_sets(jobs, ctx.check_cancel):
             for f in found:
@@ -927,7 +953,7 @@ def planes_stage(ctx, cfg) -> None:
     ctx.extra["noise_sigma_m"] = sigma
     flat = (ctx.curvature < cfg.grow_curvature) | (ctx.set_id >= 0)
     means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
-    with _SetPool(cfg.workers, int(flat.sum()), cfg.parallel_min_points) as pool:
+    with _SetPool(cfg.workers, (xyz, ctx.normals), cfg.parallel_min_points, n_points=int(flat.sum())) as pool:
         fits, lab, pa, pmeans = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma)
     area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
     largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)

@@ -284,12 +284,11 @@ def test_set_pool_processes_give_the_serial_result():
     xyz, sid, _, means = facets(PAPER[:3], n_per_set=2, step=0.02)
     xyz = xyz - xyz.min(axis=0)
     cfg = JointPlanesConfig()
-    jobs = {k: (xyz[sid == k], means[k], cfg, 0.06, 50, 0.02,
-                np.tile(means[k], ((sid == k).sum(), 1)), 0.002, True)
-            for k in range(3)}
+    normals = means[np.maximum(sid, 0)]
+    jobs = {k: (np.flatnonzero(sid == k), means[k], cfg, 0.06, 50, 0.02, 0.002, True) for k in range(3)}
 
     def run(workers):
-        with _SetPool(workers, len(xyz), min_parallel=0) as pool:
+        with _SetPool(workers, (xyz, normals), min_parallel=0) as pool:
             assert pool.n == workers
             return dict(pool.map_sets(jobs, lambda: None))
 
@@ -380,7 +379,7 @@ def _daemonic_pool_parent():
     import compute.joints as J
 
     J._set_planes_job = _busy  # a long stand-in job
-    with J._SetPool(2, 1, min_parallel=0) as pool:  # inside a daemonic process, like a service worker
+    with J._SetPool(2, (np.zeros((1, 3)), np.zeros((1, 3))), min_parallel=0) as pool:  # inside a daemonic process, like a service worker
         list(pool.map_sets({0: ([0],), 1: ([0],)}, lambda: None))
 
 
