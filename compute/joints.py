@@ -454,7 +454,8 @@ def cell_purity(p: np.ndarray, inl: np.ndarray, c: np.ndarray, n: np.ndarray, ce
     e1, e2 = ori.plane_basis(n)
     d = p - c
     near = np.flatnonzero(np.abs(d @ n) <= reach_m)
-    ij = np.floor(np.stack([d[near] @ e1, d[near] @ e2], axis=1) / cell).astype(np.int64)
+    dn = d[near]
+    ij = np.floor(np.stack([dn @ e1, dn @ e2], axis=1) / cell).astype(np.int64)
     key = (ij[:, 0] - ij[:, 0].min()) * (int(np.ptp(ij[:, 1])) + 1) + (ij[:, 1] - ij[:, 1].min())
     if int(key.max(initial=0)) < 8 * len(key) + 1024:  # dense enough: count per key, no sort
         cell_of = key
