@@ -8,7 +8,10 @@ simulated drive ``data/sim_paper_s201/scan.ply``) it runs
    pipeline's own peak); then the same operations done with plain open3d / scipy /
    hdbscan / CSF calls on the same data in the same process, each as a ratio
    plain / ours (> 1: ours is faster). The point-spacing row also compares the kNN
-   estimate with the paper's 3-D Delaunay one on a slab of the processed cloud.
+   estimate with the paper's 3-D Delaunay one on a slab of the processed cloud. Then
+   (**warm**) the structure path once more in the same process, whose numba kernels,
+   imports and thread pools are loaded by then, as in a service worker that has warmed
+   itself (``compute.warmup``) or run a job: a fresh process spends ~5 s more on them.
 2. **bolts**: the bolt stage with the DGCNN and with the geometric baseline on the same
    prepared cloud (``compute.bolts.bench.bench_prepared``), when the module is there.
 3. **assessment** and **usd** rows from their own bench modules, when present.
@@ -33,8 +36,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("scan", nargs="?", default=str(DEFAULT_SCAN),
                    help=f"scan to time (default {DEFAULT_SCAN}, simulated there first if missing: "
                         "`rocksupport simulate data/sim_paper_s201 --preset paper --seed 201`)")
-    p.add_argument("--sections", default="structure,plain,bolts,assessment,usd",
-                   help="comma list of structure, plain, bolts, assessment, usd")
+    p.add_argument("--sections", default="structure,plain,warm,bolts,assessment,usd",
+                   help="comma list of structure, plain, warm (the structure path again in this "
+                        "process: kernels and imports loaded, as in a warmed service worker), bolts, "
+                        "assessment, usd")
     p.add_argument("--slab-m", type=float, default=4.0,
                    help="length (m) of the slab of the processed cloud for the Delaunay spacing")
     p.add_argument("--json", help="also write the figures to this JSON file")
@@ -249,6 +254,16 @@ def format_structure(s: dict, plain: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def format_warm(warm: dict, cold: dict) -> str:
+    """One line per run: the structure path in a fresh process and again in the same one."""
+    def line(s):
+        return ", ".join(f"{st['stage']} {st['wall_s']:.2f}" for st in s["stages"]) + f"; total {s['total_wall_s']:.2f} s"
+
+    return ("structure path, wall s per stage (target total <= 30 s):\n"
+            f"  fresh process (CLI, a cold service worker): {line(cold)}\n"
+            f"  warm process (a service worker after its warm-up or first job): {line(warm)}")
+
+
 def main(args) -> int:
     from compute.errors import InputError
 
@@ -264,7 +279,7 @@ def main(args) -> int:
         raise InputError(f"bench scan {scan} does not exist; make it with `rocksupport simulate "
                          f"{scan.parent} --preset paper --seed 201` or name another scan")
     want = {s.strip() for s in args.sections.split(",") if s.strip()}
-    unknown = want - {"structure", "plain", "bolts", "assessment", "usd"}
+    unknown = want - {"structure", "plain", "warm", "bolts", "assessment", "usd"}
     if unknown:
         raise InputError(f"--sections: unknown section(s) {', '.join(sorted(unknown))}")
     out: dict = {}
@@ -276,6 +291,11 @@ def main(args) -> int:
         out["plain"] = plain
     print(format_structure(s, plain))
     sys.stdout.flush()
+    if "warm" in want:
+        del ctx  # one context at a time (peak memory)
+        out["structure_warm"], ctx = bench_structure(scan)
+        print(format_warm(out["structure_warm"], s))
+        sys.stdout.flush()
     if "bolts" in want:
         out["bolts"] = bench_bolt_rows(ctx)
         for r in out["bolts"]:

@@ -6,6 +6,9 @@ and renames that folder into place only on success, so a cancelled, failed or ki
 never leaves half-written artefacts. Progress goes back on a shared event queue; cancel is
 a shared integer: the worker's ``cancel()`` is true while it holds the running job's key.
 A worker dies with its server (PR_SET_PDEATHSIG, plus a watchdog on the parent pid).
+Until its first task arrives a worker warms itself (``compute.warmup``: the pipeline once
+on a small synthetic section, loading the kernels, imports and network a job needs); the
+task drops that run at its next cancellation check.
 """
 from __future__ import annotations
 
@@ -187,6 +190,9 @@ def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int) -> None
     _die_with_parent(parent_pid)
     _preload()
     events.put(("ready", slot, {"pid": os.getpid()}))
+    from compute.warmup import warm_up
+
+    warm_up(cancel=lambda: not tasks.empty())  # while idle; the first task drops it
     while True:
         task = tasks.get()
         if task is None:

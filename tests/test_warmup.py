@@ -1,0 +1,68 @@
+"""Warm-up of a long-lived process (compute.warmup): what it loads, and that a job drops it."""
+import glob
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# in a fresh interpreter: nothing loaded before, the plane kernels, HDBSCAN, the bolt
+# network and usd-core after
+_PROBE = """
+import sys
+import compute.geom_kernel as g
+from compute.bolts.infer import cached_model
+from compute.warmup import warm_up
+assert not g.plane_fit.signatures and not g.voxel_keys.signatures
+assert "fast_hdbscan" not in sys.modules and "pxr" not in sys.modules
+t = warm_up()
+assert t is not None and t > 0, t
+assert g.plane_fit.signatures and g.plane_hypothesis_counts.signatures and g.voxel_keys.signatures
+assert g.grid_knn_mean.signatures and g.grid_knn_mean_far.signatures  # the large-cloud outlier path
+assert cached_model.cache_info().currsize == 1
+assert "fast_hdbscan" in sys.modules and "pxr" in sys.modules
+print("ok", round(t, 1))
+"""
+
+
+def test_warm_up_loads_what_a_first_job_needs():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.run([sys.executable, "-c", _PROBE], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert any(line.startswith("ok ") for line in p.stdout.splitlines()), p.stdout  # (CSF prints too)
+
+
+def test_warm_up_finds_the_bolts_and_planes_of_its_section(tmp_path):
+    """The section is a real input: its run reaches the bolt network and the plane stage."""
+    import numpy as np
+
+    from compute.pipeline import run_pipeline
+    from compute.plyio import write_ply
+    from compute.warmup import warm_scan
+
+    xyz = warm_scan()
+    assert len(xyz) > 250_000
+    scan = tmp_path / "w.ply"
+    write_ply(scan, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
+    res, ctx = run_pipeline(scan, None, stop_after="bolts")
+    assert len(res.sets) >= 2 and len(res.planes) >= 3
+    assert res.bolts  # the network ran on ROIs and kept some of the four bars
+    assert np.abs(np.array([b.centroid for b in res.bolts])[:, 2] - (-1240.0 + 3.42)).max() < 0.1
+
+
+def test_a_job_drops_the_warm_up_and_nothing_is_left_behind():
+    from compute.warmup import warm_up
+
+    before = set(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*")))
+    calls = []
+
+    def job_arrived():  # true from the 3rd check on, i.e. inside the first stages
+        calls.append(1)
+        return len(calls) >= 3
+
+    assert warm_up(cancel=job_arrived) is None
+    assert len(calls) == 3
+    assert set(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*"))) == before
