@@ -285,17 +285,17 @@ def main(args) -> int:
     out: dict = {}
     s, ctx = bench_structure(scan)
     out["structure"] = s
+    if "warm" in want:  # right after the first run, before the plain calls load the machine
+        del ctx  # one context at a time (peak memory); the second one serves the rows below
+        out["structure_warm"], ctx = bench_structure(scan)
     plain = []
     if "plain" in want:
         plain = bench_plain(scan, ctx, slab_m=args.slab_m)
         out["plain"] = plain
     print(format_structure(s, plain))
-    sys.stdout.flush()
     if "warm" in want:
-        del ctx  # one context at a time (peak memory)
-        out["structure_warm"], ctx = bench_structure(scan)
         print(format_warm(out["structure_warm"], s))
-        sys.stdout.flush()
+    sys.stdout.flush()
     if "bolts" in want:
         out["bolts"] = bench_bolt_rows(ctx)
         for r in out["bolts"]:
