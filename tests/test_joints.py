@@ -379,7 +379,8 @@ def _daemonic_pool_parent():
     import compute.joints as J
 
     J._set_planes_job = _busy  # a long stand-in job
-    with J._SetPool(2, (np.zeros((1, 3)), np.zeros((1, 3))), min_parallel=0) as pool:  # inside a daemonic process, like a service worker
+    arrays = (np.zeros((1, 3)), np.zeros((1, 3)))
+    with J._SetPool(2, arrays, min_parallel=0) as pool:  # inside a daemonic process, like a service worker
         list(pool.map_sets({0: ([0],), 1: ([0],)}, lambda: None))
 
 

@@ -66,3 +66,30 @@ def test_a_job_drops_the_warm_up_and_nothing_is_left_behind():
     assert warm_up(cancel=job_arrived) is None
     assert len(calls) == 3
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*"))) == before
+
+
+def test_a_service_worker_warms_up_while_idle_then_runs_its_first_job(tmp_path):
+    """No job for a while: the worker finishes its warm-up (the server logs it), then the
+    first job runs as usual."""
+    import time
+
+    import numpy as np
+
+    from compute.plyio import write_ply
+    from compute.service.testing import ServerProcess, serving
+    from compute.warmup import warm_scan
+    from rocksupport.v1 import service_pb2 as spb
+
+    xyz = warm_scan(seed=1)  # the job: another draw of the same section
+    scan = tmp_path / "scan.ply"
+    write_ply(scan, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+                     "intensity": np.full(len(xyz), 0.4, np.float32)})
+    with serving(ServerProcess(tmp_path / "data", jobs=1)) as (srv, c):
+        deadline = time.monotonic() + 240
+        while "worker 0 warmed up in" not in srv.log_tail(20_000) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert "worker 0 warmed up in" in srv.log_tail(20_000), srv.log_tail()
+        opts = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
+        final = c.wait(c.submit(c.upload(scan).scan_id, opts).job_id, timeout=240)
+        assert spb.JobState.Name(final.state) == "DONE", final
+        assert c.result(final.job_id).sets

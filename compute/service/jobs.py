@@ -252,6 +252,10 @@ class JobManager:
             elif kind == "idle":
                 s = self.slots[ident]
                 s.state, s.job_id = "idle", None
+            elif kind == "warm":  # the worker's warm-up (compute.warmup) ended; its state is unchanged
+                t = data.get("seconds")
+                log.info("worker %d %s", ident, f"warmed up in {t:.1f} s" if t else
+                         "dropped its warm-up (a job arrived, or the warm-up failed: see its stderr)")
             else:
                 job = self.jobs.get(self.by_key.get(ident, ""))
                 if job is None or job.row.state in TERMINAL:

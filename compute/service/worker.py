@@ -192,7 +192,8 @@ def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int) -> None
     events.put(("ready", slot, {"pid": os.getpid()}))
     from compute.warmup import warm_up
 
-    warm_up(cancel=lambda: not tasks.empty())  # while idle; the first task drops it
+    seconds = warm_up(cancel=lambda: not tasks.empty())  # while idle; the first task drops it
+    events.put(("warm", slot, {"seconds": seconds}))
     while True:
         task = tasks.get()
         if task is None:
