@@ -257,7 +257,8 @@ def format_structure(s: dict, plain: list[dict]) -> str:
 def format_warm(warm: dict, cold: dict) -> str:
     """One line per run: the structure path in a fresh process and again in the same one."""
     def line(s):
-        return ", ".join(f"{st['stage']} {st['wall_s']:.2f}" for st in s["stages"]) + f"; total {s['total_wall_s']:.2f} s"
+        stages = ", ".join(f"{st['stage']} {st['wall_s']:.2f}" for st in s["stages"])
+        return f"{stages}; total {s['total_wall_s']:.2f} s"
 
     return ("structure path, wall s per stage (target total <= 30 s):\n"
             f"  fresh process (CLI, a cold service worker): {line(cold)}\n"

@@ -53,13 +53,23 @@ def warm_scan(seed: int = 0, density: float = 3500.0) -> np.ndarray:
     for x, y in ((1.0, -1.0), (1.0, 1.0), (3.0, -1.0), (3.0, 1.0)):
         back = H + (0.03 if y > 0 else 0.0)
         plate = patch((x - 0.075, y - 0.075, back - 0.01), (1, 0, 0), (0, 1, 0), 0.15, 0.15)
-        ang = rng.random(400) * np.pi  # the lower half of a 22 mm bar, 0.15 m exposed
+        ang = rng.random(400) * np.pi  # the scanned side of a 22 mm bar, 0.15 m exposed
         z = back - 0.01 - rng.random(400) * 0.15
         bar = np.stack([x + 0.011 * np.cos(ang), y + 0.011 * np.sin(ang), z], axis=1)
         parts += [plate, bar]
     parts.append(rng.random((300, 3)) * [L, W - 1.0, H - 1.0] + [0.0, 0.5 - W / 2, 0.5])  # dust: outliers
     xyz = np.concatenate(parts) + rng.normal(0.0, 0.002, (sum(len(p) for p in parts), 3))
     return xyz + np.array([402310.0, 7005120.0, -1240.0])
+
+
+def write_warm_scan(path: str | Path, seed: int = 0) -> Path:
+    """``warm_scan(seed)`` as a binary PLY scan at ``path`` (x, y, z, intensity 0.5) -> path."""
+    from compute.plyio import write_ply
+
+    xyz = warm_scan(seed)
+    write_ply(path, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+                     "intensity": np.full(len(xyz), 0.5, np.float32)})
+    return Path(path)
 
 
 def warm_up(cancel: Callable[[], bool] | None = None, config=None) -> float | None:
@@ -69,15 +79,11 @@ def warm_up(cancel: Callable[[], bool] | None = None, config=None) -> float | No
     stages, as for a job) or the run failed (logged; a warm-up never raises)."""
     from compute.errors import Cancelled
     from compute.pipeline import run_pipeline
-    from compute.plyio import write_ply
 
     t0 = time.perf_counter()
     try:
         with tempfile.TemporaryDirectory(prefix="rocksupport-warmup-") as tmp:
-            xyz = warm_scan()
-            scan = Path(tmp) / "warmup.ply"
-            write_ply(scan, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-                             "intensity": np.full(len(xyz), 0.5, np.float32)})
+            scan = write_warm_scan(Path(tmp) / "warmup.ply")
             run_pipeline(scan, Path(tmp) / "out", config, cancel=cancel)
     except Cancelled:
         log.info("warm-up dropped after %.1f s: a job arrived", time.perf_counter() - t0)

@@ -40,14 +40,10 @@ def test_warm_up_finds_the_bolts_and_planes_of_its_section(tmp_path):
     import numpy as np
 
     from compute.pipeline import run_pipeline
-    from compute.plyio import write_ply
-    from compute.warmup import warm_scan
+    from compute.warmup import warm_scan, write_warm_scan
 
-    xyz = warm_scan()
-    assert len(xyz) > 250_000
-    scan = tmp_path / "w.ply"
-    write_ply(scan, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
-    res, ctx = run_pipeline(scan, None, stop_after="bolts")
+    assert len(warm_scan()) > 250_000
+    res, ctx = run_pipeline(write_warm_scan(tmp_path / "w.ply"), None, stop_after="bolts")
     assert len(res.sets) >= 2 and len(res.planes) >= 3
     assert res.bolts  # the network ran on ROIs and kept some of the four bars
     assert np.abs(np.array([b.centroid for b in res.bolts])[:, 2] - (-1240.0 + 3.42)).max() < 0.1
@@ -73,17 +69,11 @@ def test_a_service_worker_warms_up_while_idle_then_runs_its_first_job(tmp_path):
     first job runs as usual."""
     import time
 
-    import numpy as np
-
-    from compute.plyio import write_ply
     from compute.service.testing import ServerProcess, serving
-    from compute.warmup import warm_scan
+    from compute.warmup import write_warm_scan
     from rocksupport.v1 import service_pb2 as spb
 
-    xyz = warm_scan(seed=1)  # the job: another draw of the same section
-    scan = tmp_path / "scan.ply"
-    write_ply(scan, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-                     "intensity": np.full(len(xyz), 0.4, np.float32)})
+    scan = write_warm_scan(tmp_path / "scan.ply", seed=1)  # the job: another draw of the same section
     with serving(ServerProcess(tmp_path / "data", jobs=1)) as (srv, c):
         deadline = time.monotonic() + 240
         while "worker 0 warmed up in" not in srv.log_tail(20_000) and time.monotonic() < deadline:
