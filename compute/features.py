@@ -80,7 +80,7 @@ def compute_features(xyz: np.ndarray, radius: float, query: np.ndarray | None = 
     if workers and workers > 0:
         nb.set_num_threads(min(workers, nb.config.NUMBA_NUM_THREADS))
     try:
-        run(data[g.order], g.keys, g.start, g.end, q, qg.order.astype(np.int64), qcell_start, qg.key3,
+        run(data[g.order], g.keys, g.start, g.end, q, qg.order, qcell_start, qg.key3,
             dims, float(radius) ** 2, ev, nrm, cnt)
     finally:
         nb.set_num_threads(old)
