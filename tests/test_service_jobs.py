@@ -52,6 +52,7 @@ def two_jobs(env, reference):
     """Client 1 = `rocksupport submit` (subprocess), client 2 = the Python API, submitted
     together; a third client watches both streams. -> job ids and what the watcher saw."""
     c, srv, out = env["c"], env["srv"], env["base"] / "cli_out"
+    assert srv.wait_warm(2), srv.log_tail()  # both workers free, so the two jobs run side by side
     seen: dict[str, list] = {}
     errors: list = []
 

@@ -67,17 +67,13 @@ def test_a_job_drops_the_warm_up_and_nothing_is_left_behind():
 def test_a_service_worker_warms_up_while_idle_then_runs_its_first_job(tmp_path):
     """No job for a while: the worker finishes its warm-up (the server logs it), then the
     first job runs as usual."""
-    import time
-
     from compute.service.testing import ServerProcess, serving
     from compute.warmup import write_warm_scan
     from rocksupport.v1 import service_pb2 as spb
 
     scan = write_warm_scan(tmp_path / "scan.ply", seed=1)  # the job: another draw of the same section
     with serving(ServerProcess(tmp_path / "data", jobs=1)) as (srv, c):
-        deadline = time.monotonic() + 240
-        while "worker 0 warmed up in" not in srv.log_tail(20_000) and time.monotonic() < deadline:
-            time.sleep(0.5)
+        assert srv.wait_warm(1), srv.log_tail()
         assert "worker 0 warmed up in" in srv.log_tail(20_000), srv.log_tail()
         opts = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
         final = c.wait(c.submit(c.upload(scan).scan_id, opts).job_id, timeout=240)

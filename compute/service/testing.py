@@ -90,6 +90,21 @@ class ServerProcess:
         except OSError:
             return ""
 
+    def wait_warm(self, workers: int, timeout: float = 240.0) -> bool:
+        """Wait until workers 0..workers-1 have each logged the end of their warm-up
+        (``jobs._handle``: warmed up, or dropped it) -> whether they all did in time. A job
+        submitted before then may wait for a warm-up's next cancellation check."""
+        import re
+
+        deadline = time.monotonic() + timeout
+        while True:
+            done = set(re.findall(r"worker (\d+) (?:warmed up in|dropped its warm-up)", self.log_tail(200_000)))
+            if all(str(i) in done for i in range(workers)):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.25)
+
     def __enter__(self):
         return self.start()
 
