@@ -212,6 +212,22 @@ class BoltsConfig:
     bar_max_surface_angle_deg: float = 65.0  # piece line vs surface normal (90: off; validation bolts <= 65)
     bar_surface_scale_m: float = 0.3  # surface normal from the processed cloud within this
     min_bolt_score: float = 0.85  # a detection's mean bar probability (best F1 on validation drives 1090-1092)
+    # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
+    # standing clear above all the surface around them (short bars on big plates). Off by
+    # default: on validation drives 1090-1092 they put 60 of 68 bolts in ROIs instead of 54,
+    # but the network (even retrained on them) turns that into more false bolts held out
+    protrusion: bool = False
+    protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
+    protrusion_annulus_inner_m: float = 0.06  # lateral annulus (beyond a nut) ...
+    protrusion_annulus_outer_m: float = 0.15  # ... whose points must all lie ...
+    protrusion_min_height_m: float = 0.03  # ... at least this far below the point ...
+    protrusion_max_above: float = 0.02  # ... but for this share of them (rock or plate texture)
+    protrusion_min_annulus_points: int = 10  # fewer: no surface to stand out of (edges of the scan)
+    protrusion_ring_inner_m: float = 0.025  # nothing at the point's own height ...
+    protrusion_ring_outer_m: float = 0.06  # ... this far beside it ...
+    protrusion_ring_height_m: float = 0.015  # ... (within this along the normal): a bar is thin
+    protrusion_link_m: float = 0.04  # link radius of the groups of protruding points
+    protrusion_skip_m: float = 0.1  # no ROI for a group this close to a bar-piece ROI centre
 
     def validate(self):
         _check(self.method in ("dgcnn", "geometric"), "bolts.method", self.method, "dgcnn|geometric")
@@ -238,6 +254,18 @@ class BoltsConfig:
         _check(self.bar_max_shell_ratio >= 0, "bolts.bar_max_shell_ratio", self.bar_max_shell_ratio, ">= 0")
         _check(0 <= self.bar_cap_gap_m < self.bar_cap_end_m <= 0.3, "bolts.bar_cap_gap_m/bar_cap_end_m",
                (self.bar_cap_gap_m, self.bar_cap_end_m), "0 <= gap < end <= 0.3 m")
+        _check(0 < self.protrusion_annulus_inner_m < self.protrusion_annulus_outer_m <= 0.5,
+               "bolts.protrusion_annulus_inner_m/protrusion_annulus_outer_m",
+               (self.protrusion_annulus_inner_m, self.protrusion_annulus_outer_m), "0 < inner < outer <= 0.5 m")
+        _check(0 < self.protrusion_ring_inner_m < self.protrusion_ring_outer_m <= 0.5,
+               "bolts.protrusion_ring_inner_m/protrusion_ring_outer_m",
+               (self.protrusion_ring_inner_m, self.protrusion_ring_outer_m), "0 < inner < outer <= 0.5 m")
+        for name in ("protrusion_normal_scale_m", "protrusion_min_height_m", "protrusion_ring_height_m",
+                     "protrusion_link_m", "protrusion_skip_m"):
+            _check(0 < getattr(self, name) <= 2, f"bolts.{name}", getattr(self, name), "0..2 m")
+        _check(0 <= self.protrusion_max_above < 1, "bolts.protrusion_max_above", self.protrusion_max_above, "0..1")
+        _check(self.protrusion_min_annulus_points >= 1, "bolts.protrusion_min_annulus_points",
+               self.protrusion_min_annulus_points, ">= 1")
         _check(self.bar_max_cap_points >= 0, "bolts.bar_max_cap_points", self.bar_max_cap_points, ">= 0")
         _check(0.002 <= self.bar_split_tol_m <= 0.05, "bolts.bar_split_tol_m", self.bar_split_tol_m, "0.002..0.05 m")
         _check(self.bar_split_max_length_m > 0, "bolts.bar_split_max_length_m", self.bar_split_max_length_m, "> 0 m")

@@ -784,3 +784,82 @@ def test_linearity_candidates_add_the_bar_points_that_curvature_misses():
     assert not np.isin(np.arange(2000, 2010), idx).any()
     idx, _ = candidate_components(xyz, curv, 90.0, 0.05, 3, lin, 95.0)
     assert np.isin(np.arange(2000, 2010), idx).all()
+
+
+# ---- protrusion candidates -----------------------------------------------------------------
+ARCH_R = 2.5  # drive back: a half tube of this radius along x, axis at y = z = 0
+
+
+def arch_scene(rng, spacing=0.008):
+    """A 3 m length of a drive's back (points at ARCH_R from the x axis, 20-160 deg, 2 mm
+    range noise) with a 7 cm stub bolt on its plate at the crown, a 6 cm rock step and a
+    12 cm-wide knob of rock -> (full xyz (M, 3), bolt head (3,), step edge (3,), knob top (3,))."""
+    x = np.arange(0, 3, spacing)
+    th = np.arange(np.radians(20), np.radians(160), spacing / ARCH_R)
+    X, T = [a.ravel() for a in np.meshgrid(x, th)]
+    X = X + rng.uniform(-spacing / 2, spacing / 2, X.size)
+    T = T + rng.uniform(-spacing / 2, spacing / 2, T.size) / ARCH_R
+    r = ARCH_R + rng.normal(0, 0.002, X.size)
+    step = (X > 0.4) & (X < 1.2) & (T > np.radians(105)) & (T < np.radians(125))
+    r = r - 0.06 * step  # stands 6 cm into the drive
+    knob = 0.06 * np.exp(-((X - 2.4) ** 2 + (ARCH_R * (T - np.radians(60))) ** 2) / (2 * 0.03 ** 2))
+    r = r - knob
+    rock = np.stack([X, r * np.cos(T), r * np.sin(T)], 1)
+    collar = np.array([1.5, 0.0, ARCH_R])
+    bar, pn = make_bolt(rng, collar, [0, 0, 1.0], 0.07)
+    edge = np.array([0.8, ARCH_R * np.cos(np.radians(115)), ARCH_R * np.sin(np.radians(115))]) * [1, 0.976, 0.976]
+    top = np.array([2.4, (ARCH_R - 0.06) * np.cos(np.radians(60)), (ARCH_R - 0.06) * np.sin(np.radians(60))])
+    return np.concatenate([rock, bar, pn]), collar - [0, 0, 0.07], edge, top
+
+
+@pytest.fixture(scope="module")
+def arch():
+    rng = np.random.default_rng(3)
+    full, head, edge, top = arch_scene(rng)
+    cent, curv, lin = processed(full)
+    return full, head, edge, top, cent, curv, lin
+
+
+def test_surface_normals_point_into_the_drive(arch):
+    from compute.bolts.protrusion import surface_normals
+
+    cent = arch[4]
+    n, known = surface_normals(cent, 0.4)
+    towards_axis = -np.c_[np.zeros(len(cent)), cent[:, 1:]]
+    towards_axis /= np.linalg.norm(towards_axis, axis=1, keepdims=True)
+    cos = np.einsum("ij,ij->i", n, towards_axis)
+    assert known.mean() > 0.95
+    assert np.mean(cos[known] > 0.9) > 0.97
+
+
+def test_protrudes_kernel_equals_the_reference(arch):
+    from compute.bolts.protrusion import protrudes, protrudes_reference, surface_normals
+
+    cent, curv = arch[4], arch[5]
+    q = np.r_[np.arange(0, len(cent), 37), np.argsort(curv)[-300:]]  # rock, and the curved points near the bolt
+    n = surface_normals(cent, 0.4)[0][q]
+    cfg = BoltsConfig()
+    ref = protrudes_reference(cent, q, n, cfg)
+    assert np.array_equal(protrudes(cent, q, n, cfg), ref)
+    assert 0 < ref.sum() < 0.1 * len(q)
+    loose = BoltsConfig(protrusion_max_above=0.5, protrusion_ring_height_m=0.001)
+    ref2 = protrudes_reference(cent, q, n, loose)
+    assert np.array_equal(protrudes(cent, q, n, loose), ref2) and ref2.sum() > ref.sum()
+
+
+def test_protrusion_finds_a_stub_bolt_and_not_a_rock_step_or_knob(arch):
+    """The 7 cm stub that the bar-piece prefilter cannot keep (``test_candidates_cover_every_bar_point``)
+    stands clear of its plate and the rock; the step's upper face and the knob's flanks lie
+    at their own height beside them, so neither gives a candidate."""
+    from compute.bolts.protrusion import protrusion_centres
+
+    full, head, edge, top, cent, curv, lin = arch
+    for reference in (False, True):
+        c = protrusion_centres(cent, curv, lin, BoltsConfig(), reference=reference)
+        assert len(c) >= 1
+        assert np.linalg.norm(c - head, axis=1).min() < 0.06
+        assert np.linalg.norm(c - edge, axis=1).min() > 0.3 if len(c) else True
+        assert np.linalg.norm(c - top, axis=1).min() > 0.2
+        assert len(c) <= 2
+    # a bar-piece ROI centre close by: no second ROI
+    assert len(protrusion_centres(cent, curv, lin, BoltsConfig(), covered=head[None])) == 0

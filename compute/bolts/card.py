@@ -36,7 +36,9 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
         if st.get("hard_pos_ratio"):
             c += f" --hard-pos-ratio {st['hard_pos_ratio']} --hard-pos-recall {st['hard_pos_recall']}"
         c += " --init <previous weights>" if k else ""
-        return c + ("" if st["prefilter"] else "   # curvature ROIs (before the prefilter)")
+        if not st["prefilter"]:
+            return c + "   # curvature ROIs (before the prefilter)"
+        return c + ("" if st.get("protrusion") else "   # bar-piece ROIs only (before the protrusion candidates)")
 
     cmds = "\n".join(cmd(k, st) for k, st in enumerate(stages))
 
@@ -56,6 +58,9 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
     if meta.get("prefilter"):
         cand = ("the bar-piece prefilter, `compute/bolts/prefilter.py`: one ROI per short, straight, "
                 "free-standing piece of linear points")
+        if meta.get("protrusion"):
+            cand += (", and the protrusion candidates, `compute/bolts/protrusion.py`: one ROI per group of "
+                     "points standing clear of the surface around them")
     else:
         cand = "the paper's curvature components, every one covered by ROIs"
     mixed = ""

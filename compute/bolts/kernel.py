@@ -367,3 +367,55 @@ def cylinder_lm(pts, c0, d0, u, v, radius, free_radius, x0, f_scale, max_iter, t
         if done:
             break
     return x, cost
+
+
+@nb.njit(parallel=True, cache=True)
+def protrudes(pts, keys, start, end, lo, cell, dims, query, normal, reach, ann_in, ann_out, min_height,
+              max_depth, max_above, min_ann, ring_in, ring_out, ring_height, out):
+    """``protrusion.protrudes_reference`` over points bucketed in grid cells (pts in cell
+    order as in ``segment_counts``): out[k] (Q,) for query point query[k] (a row of pts)
+    with unit surface normal normal[k] (Q, 3). Two passes, each stopping as soon as the
+    answer is known: the ring (cells within the ring's reach; one point there, and the
+    answer is no), then the annulus (cells within ``reach``; no, once more points lie above
+    than ``max_above`` of every point left could outweigh). Queries in parallel."""
+    ai2, ao2, ri2, ro2 = ann_in * ann_in, ann_out * ann_out, ring_in * ring_in, ring_out * ring_out
+    ring_reach = np.sqrt(ring_out * ring_out + ring_height * ring_height)
+    for k in nb.prange(query.shape[0]):
+        i = query[k]
+        c0, c1, c2 = pts[i, 0], pts[i, 1], pts[i, 2]
+        n0, n1, n2 = normal[k, 0], normal[k, 1], normal[k, 2]
+        clear = True
+        for j in _cells_in_box(c0, c1, c2, ring_reach, lo, cell, dims, keys):
+            for p in range(start[j], end[j]):
+                q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
+                h = q0 * n0 + q1 * n1 + q2 * n2
+                lat2 = q0 * q0 + q1 * q1 + q2 * q2 - h * h
+                if ri2 < lat2 < ro2 and abs(h) < ring_height:
+                    clear = False
+                    break
+            if not clear:
+                break
+        if not clear:
+            out[k] = False
+            continue
+        cells = _cells_in_box(c0, c1, c2, reach, lo, cell, dims, keys)
+        left = 0  # points in the cells not visited yet: at most that many more annulus points
+        for j in cells:
+            left += end[j] - start[j]
+        a = 0
+        u = 0
+        for j in cells:
+            left -= end[j] - start[j]
+            for p in range(start[j], end[j]):
+                q0, q1, q2 = pts[p, 0] - c0, pts[p, 1] - c1, pts[p, 2] - c2
+                h = q0 * n0 + q1 * n1 + q2 * n2
+                lat2 = q0 * q0 + q1 * q1 + q2 * q2 - h * h
+                if lat2 < ai2 or lat2 > ao2 or abs(h) > max_depth:
+                    continue
+                a += 1
+                if h > -min_height:
+                    u += 1
+            if u > max_above * (a + left):
+                clear = False
+                break
+        out[k] = clear and a >= min_ann and u <= max_above * a

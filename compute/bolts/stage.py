@@ -32,7 +32,9 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
     """Candidate points of the processed cloud and the ROIs cut around them from full_xyz.
 
     With ``cfg.prefilter`` (default) one ROI per bar-like piece of linear points
-    (``compute.bolts.prefilter``; needs ``linearity``); otherwise the paper's path: ROIs
+    (``compute.bolts.prefilter``; needs ``linearity``) and, with ``cfg.protrusion``
+    (off by default), one per group of points standing clear of the surface around them
+    (``compute.bolts.protrusion``); otherwise the paper's path: ROIs
     covering every high-curvature (and, with ``linearity_percentile``, high-linearity)
     component."""
     if cfg.prefilter:
@@ -44,6 +46,11 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
         pc = bar_pieces(xyz, np.asarray(linearity), full_xyz, cfg)
         idx = pc.idx[pc.keep[pc.comp]]
         centres = pc.centre[pc.keep]
+        if cfg.protrusion:
+            from compute.bolts.protrusion import protrusion_centres
+
+            more = protrusion_centres(xyz, curvature, np.asarray(linearity), cfg, covered=centres)
+            centres = np.concatenate([centres, more])
     else:
         idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
                                          cfg.candidate_link_m, cfg.min_component_points,

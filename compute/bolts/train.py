@@ -53,7 +53,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hard-pos-recall", type=float, default=0.8)
 
 
-STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio")
+STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio", "protrusion")
 HARD_KEYS = ("hard_neg_ratio", "hard_min_points", "hard_pos_ratio", "hard_pos_recall")  # a stage recorded without them mined nothing
 
 
@@ -67,7 +67,7 @@ def stages_of(pm: dict) -> list[dict]:
     no_hard = {"hard_neg_ratio": 0.0, "hard_min_points": None, "hard_pos_ratio": 0.0, "hard_pos_recall": None}
     out = []
     for st in list(pm.get("stages") or []):
-        out.append({**own, **no_hard, **st})
+        out.append({**own, "protrusion": False, **no_hard, **st})  # recorded without it: before it
     out.append({"epochs": pm.get("epochs"), "lr": pm.get("lr"), "history": pm.get("history", []), **own,
                 **no_hard, **{k: pm[k] for k in HARD_KEYS if k in pm}})
     return out
@@ -86,7 +86,7 @@ def candidate_key(bcfg) -> str:
 
     fields = ["prefilter", "curvature_percentile", "linearity_percentile", "roi_radius_m",
               "roi_feature_radius_m", "min_component_points", "candidate_link_m", "roi_spacing_m"]
-    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_"))
+    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith(("bar_", "protrusion")))
     text = ",".join(f"{k}={getattr(bcfg, k)!r}" for k in fields)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
@@ -424,6 +424,7 @@ def main(args: argparse.Namespace) -> int:
             "train_seconds": time.perf_counter() - t1,
             "candidate_recall_mean": float(np.mean(recall)) if recall else None, "torch": str(torch.__version__),
             "threads": args.threads, "prefilter": bool(bcfg.prefilter), "val_all_rois": bool(bcfg.prefilter),
+            "protrusion": bool(bcfg.prefilter and bcfg.protrusion),
             "neg_ratio": args.neg_ratio, "hard_neg_ratio": args.hard_neg_ratio,
             "hard_min_points": args.hard_min_points if args.hard_neg_ratio > 0 else None,
             "hard_pos_ratio": args.hard_pos_ratio,
