@@ -656,6 +656,9 @@ def test_training_stages_carry_their_own_seeds():
     assert [s["hard_neg_ratio"] for s in st3] == [0.0, 0.0, 0.0, 1.0]
     assert [s["hard_pos_ratio"] for s in st3] == [0.0] * 4
     assert st3[-1]["hard_min_points"] == 5
+    # so are the protrusion candidates (train-bolts --protrusion): runs recorded without the key had none
+    prot = {**new, "stages": [{"epochs": 5, "lr": 2e-3, "history": []}], "protrusion": True}
+    assert [bool(s["protrusion"]) for s in stages_of(prot)] == [False, True]
 
 
 def test_hard_negative_mining_counts_the_samples_labelled_bar():

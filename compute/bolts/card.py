@@ -38,7 +38,7 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
         c += " --init <previous weights>" if k else ""
         if not st["prefilter"]:
             return c + "   # curvature ROIs (before the prefilter)"
-        return c + ("" if st.get("protrusion") else "   # bar-piece ROIs only (before the protrusion candidates)")
+        return c + (" --protrusion" if st.get("protrusion") else "")
 
     cmds = "\n".join(cmd(k, st) for k, st in enumerate(stages))
 

@@ -51,6 +51,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="hard bolt ROIs per bolt ROI per epoch: ROIs in which the --init weights label less "
                         "than --hard-pos-recall of the bar samples as bar (0: off)")
     p.add_argument("--hard-pos-recall", type=float, default=0.8)
+    p.add_argument("--protrusion", action="store_true",
+                   help="ROIs also from the protrusion candidates (bolts.protrusion, off by default)")
 
 
 STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio", "protrusion")
@@ -392,7 +394,7 @@ def main(args: argparse.Namespace) -> int:
         raise InputError("--seeds and --val-seeds overlap")
     if args.epochs < 1:
         raise InputError(f"--epochs={args.epochs} must be >= 1")
-    bcfg = BoltsConfig()
+    bcfg = BoltsConfig(protrusion=bool(getattr(args, "protrusion", False)))
     cache = Path(args.cache)
     t0 = time.perf_counter()
     tr = []
