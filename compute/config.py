@@ -215,7 +215,7 @@ class BoltsConfig:
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). Off by
     # default: on validation drives 1090-1092 they put 60 of 68 bolts in ROIs instead of 54,
-    # but the network (even retrained on them) turns that into more false bolts held out
+    # but held out the network finds 8 % more bolts with twice the false ones (module docstring)
     protrusion: bool = False
     protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
     protrusion_annulus_inner_m: float = 0.06  # lateral annulus (beyond a nut) ...

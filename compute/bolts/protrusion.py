@@ -25,10 +25,11 @@ per connected group of protruding points, unless a bar-piece ROI lies within
 ``protrusion_skip_m``. All local frame, metres.
 
 Off by default (``bolts.protrusion``): the committed network, trained on bar-piece ROIs,
-turns the 6 more covered validation bolts into 2 more detections and 2 more false ones
-(49 TP / 5 FP against 47 / 3 at ``min_bolt_score`` 0.85); retrained 6 epochs on ROIs with
-these candidates it reached 51 / 4 at 0.75 on validation, but 66 / 11 held out on s201
-(against 58 / 2): more bolts, too many false ones.
+turns the 6 more covered validation bolts into 3 more detections and 2 more false ones
+(50 TP / 5 FP against 47 / 3 at ``min_bolt_score`` 0.85); on the held-out drives s201,
+s202, s203 and 1050 into 196 / 20 against 181 / 10 (recall 0.683 against 0.631,
+precision 0.907 against 0.948), for 70 % more ROIs on s201 (606 against 357). Retrained
+on these ROIs (``train-bolts --protrusion``) it did no better on validation.
 """
 from __future__ import annotations
 
