@@ -88,7 +88,9 @@ def candidate_key(bcfg) -> str:
 
     fields = ["prefilter", "curvature_percentile", "linearity_percentile", "roi_radius_m",
               "roi_feature_radius_m", "min_component_points", "candidate_link_m", "roi_spacing_m"]
-    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith(("bar_", "protrusion")))
+    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_"))
+    if getattr(bcfg, "protrusion", False):  # off: the same ROIs, and key, as before the option existed
+        fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("protrusion"))
     text = ",".join(f"{k}={getattr(bcfg, k)!r}" for k in fields)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
