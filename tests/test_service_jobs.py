@@ -34,7 +34,7 @@ def state(x) -> str:
 def env(tmp_path_factory):
     base = tmp_path_factory.mktemp("svc_jobs")
     scan = sim_scan(base / "sim", seed=3)
-    with serving(ServerProcess(base / "data", jobs=2)) as (srv, c):
+    with serving(ServerProcess(base / "data", "--no-warm-up", jobs=2)) as (srv, c):  # both workers idle at once
         yield {"base": base, "scan": scan, "srv": srv, "c": c, "data": base / "data"}
     shutil.rmtree(base, ignore_errors=True)
 
@@ -52,7 +52,6 @@ def two_jobs(env, reference):
     """Client 1 = `rocksupport submit` (subprocess), client 2 = the Python API, submitted
     together; a third client watches both streams. -> job ids and what the watcher saw."""
     c, srv, out = env["c"], env["srv"], env["base"] / "cli_out"
-    assert srv.wait_warm(2), srv.log_tail()  # both workers free, so the two jobs run side by side
     seen: dict[str, list] = {}
     errors: list = []
 
@@ -98,6 +97,13 @@ def _code_while_running(c, job_id):
     except ServiceError as e:
         return e.code
     return None
+
+
+def test_no_warm_up_leaves_the_workers_idle(env, two_jobs):
+    """``serve --no-warm-up``: the workers never warm themselves (nothing in the log), so
+    two jobs submitted together start at once on the two workers."""
+    log = env["srv"].log_tail(500_000)
+    assert "warmed up in" not in log and "dropped its warm-up" not in log, log[-2000:]
 
 
 def test_two_clients_at_once_both_correct(env, reference, two_jobs):

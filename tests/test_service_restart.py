@@ -36,7 +36,7 @@ def scan(tmp_path_factory):
 
 def test_sigkill_mid_job_then_restart(tmp_path, scan):
     data = tmp_path / "data"
-    srv = ServerProcess(data, jobs=2)
+    srv = ServerProcess(data, "--no-warm-up", jobs=2)
     srv.start()
     try:
         c = srv.client()
@@ -62,7 +62,7 @@ def test_sigkill_mid_job_then_restart(tmp_path, scan):
     _, alive = psutil.wait_procs(workers, timeout=5)  # workers die with their server
     assert not alive, alive
 
-    with ServerProcess(data, jobs=1) as srv2:
+    with ServerProcess(data, "--no-warm-up", jobs=1) as srv2:
         c2 = srv2.client()
         c2.wait_ready()
         assert {j.job_id: state(j) for j in c2.jobs()} == {finished.job_id: "DONE", victim.job_id: "FAILED"}
@@ -103,7 +103,7 @@ def test_sigterm_mid_job_stops_gracefully_and_queue_limit(tmp_path, scan):
     is failed too, no worker or half-written folder remains; and a full queue answers
     RESOURCE_EXHAUSTED without creating a job."""
     data = tmp_path / "data"
-    srv = ServerProcess(data, "--max-queued", "1", jobs=1)
+    srv = ServerProcess(data, "--max-queued", "1", "--no-warm-up", jobs=1)
     srv.start()
     try:
         c = srv.client()

@@ -50,8 +50,9 @@ class Slot:
 
 class JobManager:
     def __init__(self, data_dir: Path, store: Store, concurrency: int = 1, max_queued: int = 16,
-                 cancel_grace_s: float = 3.0, start_timeout_s: float = 120.0):
+                 cancel_grace_s: float = 3.0, start_timeout_s: float = 120.0, warm_up: bool = True):
         self.store = store
+        self.warm_up = warm_up  # workers warm themselves while idle (compute.warmup)
         self.jobs_dir = data_dir / "jobs"
         self.work_dir = self.jobs_dir / ".work"
         self.concurrency = max(1, int(concurrency))
@@ -111,8 +112,8 @@ class JobManager:
     def _spawn(self, i: int, parent_pid: int) -> Slot:
         tasks = self._mp.Queue()
         cancel = self._mp.Value("q", 0, lock=False)
-        proc = self._mp.Process(target=worker_main, args=(i, tasks, self._events, cancel, parent_pid),
-                                name=f"rocksupport-worker-{i}", daemon=True)
+        proc = self._mp.Process(target=worker_main,
+                                args=(i, tasks, self._events, cancel, parent_pid, self.warm_up), name=f"rocksupport-worker-{i}", daemon=True)
         proc.start()
         return Slot(proc=proc, tasks=tasks, cancel=cancel)
 

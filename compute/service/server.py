@@ -79,7 +79,7 @@ class Service:
                  jobs: int = 1, max_queued: int = 16, scan_roots: list[str | Path] = (),
                  max_upload_bytes: int = 8 << 30, token: str | None = None,
                  tls_cert: str | Path | None = None, tls_key: str | Path | None = None,
-                 cancel_grace_s: float = 3.0, max_rpcs: int = 64):
+                 cancel_grace_s: float = 3.0, max_rpcs: int = 64, warm_up: bool = True):
         from compute.errors import InputError
 
         if not is_loopback(host) and not token:
@@ -92,6 +92,7 @@ class Service:
         self.tls = (Path(tls_cert), Path(tls_key)) if tls_cert else None
         self.jobs_n, self.max_queued, self.scan_roots = jobs, max_queued, list(scan_roots)
         self.max_upload_bytes, self.cancel_grace_s, self.max_rpcs = max_upload_bytes, cancel_grace_s, max_rpcs
+        self.warm_up = warm_up
         self.server = None
         self._stopped = threading.Event()
 
@@ -109,7 +110,8 @@ class Service:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.store = Store(self.data_dir / "rocksupport.sqlite3")
         self.scans = Scans(self.data_dir, self.store, self.scan_roots, self.max_upload_bytes)
-        self.manager = JobManager(self.data_dir, self.store, self.jobs_n, self.max_queued, self.cancel_grace_s)
+        self.manager = JobManager(self.data_dir, self.store, self.jobs_n, self.max_queued, self.cancel_grace_s,
+                                  warm_up=self.warm_up)
         self.manager.start()  # worker processes exist before the server accepts calls
         interceptors = [_token_interceptor(self.token)] if self.token else []
         self.server = grpc.server(
@@ -171,6 +173,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cancel-grace-s", type=float, default=3.0,
                    help="a cancelled job's worker is killed (and replaced) after this long")
     p.add_argument("--port-file", default=None, help="write the bound port here once serving")
+    p.add_argument("--no-warm-up", dest="warm_up", action="store_false",
+                   help="workers wait idle instead of warming up (the pipeline once on a small synthetic "
+                        "section, ~15 s of one core each); a worker's first job then pays its start-up costs")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -178,7 +183,8 @@ def main(args: argparse.Namespace) -> int:
     token = args.token or os.environ.get(TOKEN_ENV) or None
     svc = Service(args.data_dir, args.host, args.port, jobs=args.jobs, max_queued=args.max_queued,
                   scan_roots=args.scan_root, max_upload_bytes=int(args.max_upload_mb * MiB), token=token,
-                  tls_cert=args.tls_cert, tls_key=args.tls_key, cancel_grace_s=args.cancel_grace_s)
+                  tls_cert=args.tls_cert, tls_key=args.tls_key, cancel_grace_s=args.cancel_grace_s,
+                  warm_up=args.warm_up)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda s, f: stop.set())

@@ -183,17 +183,19 @@ def run_task(task: dict, events, cancel_value) -> None:
     gc.collect()
 
 
-def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int) -> None:
-    """Entry point of a worker process (multiprocessing spawn target)."""
+def worker_main(slot: int, tasks, events, cancel_value, parent_pid: int, warm: bool = True) -> None:
+    """Entry point of a worker process (multiprocessing spawn target); ``warm``: warm up
+    while idle before the first task (``rocksupport serve --no-warm-up``: no)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server decides when workers stop
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent_pid)
     _preload()
     events.put(("ready", slot, {"pid": os.getpid()}))
-    from compute.warmup import warm_up
+    if warm:
+        from compute.warmup import warm_up
 
-    seconds = warm_up(cancel=lambda: not tasks.empty())  # while idle; the first task drops it
-    events.put(("warm", slot, {"seconds": seconds}))
+        seconds = warm_up(cancel=lambda: not tasks.empty())  # while idle; the first task drops it
+        events.put(("warm", slot, {"seconds": seconds}))
     while True:
         task = tasks.get()
         if task is None:
