@@ -62,6 +62,12 @@ def inward(centres: np.ndarray, weights: np.ndarray, normals: np.ndarray, slice_
     return d - np.outer(t, axis)  # along it: to the middle
 
 
+def _reach(cfg) -> float:
+    """Radius (m) that holds a query point's annulus and ring: the annulus' outer radius
+    laterally and ``MAX_DEPTH_M`` along the normal."""
+    return float(np.hypot(cfg.protrusion_annulus_outer_m, MAX_DEPTH_M))
+
+
 def _grid(xyz: np.ndarray, cell: float):
     """(points (N, 3) in cell order, ``neighbours.CellGrid``) of xyz bucketed in cells of ``cell``."""
     from compute.neighbours import grid_dims, sorted_cells
@@ -119,8 +125,7 @@ def protrudes_reference(xyz: np.ndarray, query: np.ndarray, normal: np.ndarray, 
     if len(query) == 0:
         return out
     tree = cKDTree(xyz)
-    reach = np.hypot(cfg.protrusion_annulus_outer_m, MAX_DEPTH_M)
-    for k, near in enumerate(tree.query_ball_point(xyz[query], reach)):
+    for k, near in enumerate(tree.query_ball_point(xyz[query], _reach(cfg))):
         q = xyz[near] - xyz[query[k]]
         h = q @ normal[k]
         lat2 = np.einsum("ij,ij->i", q, q) - h * h
@@ -143,7 +148,7 @@ def protrudes(xyz: np.ndarray, query: np.ndarray, normal: np.ndarray, cfg, grid=
     out = np.zeros(len(query), bool)
     if len(query) == 0:
         return out
-    reach = float(np.hypot(cfg.protrusion_annulus_outer_m, MAX_DEPTH_M))
+    reach = _reach(cfg)
     ps, g = grid if grid is not None else _grid(xyz, reach)
     rank = np.empty(len(ps), np.int64)
     rank[g.order] = np.arange(len(ps))
@@ -177,7 +182,7 @@ def protrusion_centres(xyz: np.ndarray, curvature: np.ndarray, linearity: np.nda
         def test(q, n):
             return protrudes_reference(xyz, q, n, cfg)
     else:
-        grid = _grid(xyz, float(np.hypot(cfg.protrusion_annulus_outer_m, MAX_DEPTH_M)))
+        grid = _grid(xyz, _reach(cfg))
 
         def test(q, n):
             return protrudes(xyz, q, n, cfg, grid)

@@ -112,8 +112,8 @@ class JobManager:
     def _spawn(self, i: int, parent_pid: int) -> Slot:
         tasks = self._mp.Queue()
         cancel = self._mp.Value("q", 0, lock=False)
-        proc = self._mp.Process(target=worker_main,
-                                args=(i, tasks, self._events, cancel, parent_pid, self.warm_up), name=f"rocksupport-worker-{i}", daemon=True)
+        proc = self._mp.Process(target=worker_main, args=(i, tasks, self._events, cancel, parent_pid, self.warm_up),
+                                name=f"rocksupport-worker-{i}", daemon=True)
         proc.start()
         return Slot(proc=proc, tasks=tasks, cancel=cancel)
 
