@@ -32,9 +32,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	@touch $(STAMP)
 
-# pytest exits 5 when it collected nothing: that is a failure, said so plainly.
+# Two pytest-xdist workers, one test file each at a time (module fixtures are built once;
+# tests/conftest.py puts the browser and slow files first). pytest exits 5 when it
+# collected nothing: that is a failure, said so plainly.
+TEST_WORKERS ?= 2
 test: setup
-	@$(PY) -m pytest -q; rc=$$?; \
+	@$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 demo: setup

@@ -19,3 +19,17 @@ def browser():
         b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         yield b
         b.close()
+
+
+
+def pytest_collection_modifyitems(config, items):
+    """Test files with browser tests first, then those with slow tests, the rest as
+    collected. ``make test`` runs files on two xdist workers in this order
+    (``--dist loadfile --no-loadscope-reorder``): the browser tests mostly wait on
+    software WebGL, so the other worker computes beside them instead of both
+    finishing on a long browser file at the end."""
+    marks: dict = {}
+    for it in items:
+        marks.setdefault(it.path, set()).update(m.name for m in it.iter_markers())
+    rank = {f: 0 if "browser" in m else 1 if "slow" in m else 2 for f, m in marks.items()}
+    items.sort(key=lambda it: rank[it.path])  # stable: collection order within a rank and a file

@@ -20,6 +20,8 @@ from compute.service.client import ServiceError
 from compute.service.testing import COMPUTE_STAGES, ServerProcess, comparable, serving, sim_scan
 from rocksupport.v1 import service_pb2 as spb
 
+pytestmark = pytest.mark.slow  # a two-worker server, jobs side by side, each also run in-process
+
 # geometric bolts (no trained weights needed), no reports/USD: a job takes seconds here
 OPTS = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
 # job b also extracts its planes in forked worker processes (inside the service's worker)

@@ -17,6 +17,8 @@ from compute.service.client import ServiceError
 from compute.service.testing import COMPUTE_STAGES, ServerProcess, comparable, sim_scan
 from rocksupport.v1 import service_pb2 as spb
 
+pytestmark = pytest.mark.slow  # servers killed and restarted mid-job
+
 FAST = {"bolts": {"method": "geometric"}, "reports": {"enabled": False}, "usd": {"enabled": False}}
 FULL = {"bolts": {"method": "geometric"}}  # + reports and USD: seconds of writing to interrupt
 

@@ -6,6 +6,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # fresh interpreters warming up: ~20-60 s a test
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # in a fresh interpreter: nothing loaded before, the plane kernels, HDBSCAN, the bolt
