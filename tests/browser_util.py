@@ -18,14 +18,29 @@ def wait_until(cond, timeout=15.0, what="condition"):
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
 
+# the events of a mouse click, dispatched on the element found by the expression FIND
+_DISPATCH = """el => { for (const t of ['pointerdown', 'mousedown', 'pointerup', 'mouseup', 'click'])
+  el.dispatchEvent(new (t.startsWith('pointer') ? PointerEvent : MouseEvent)(
+    t, {bubbles: true, cancelable: true, button: 0, isPrimary: true})); }"""
+
+
+def _dom_click(page, find: str, arg) -> None:
+    """Wait (polled by timer) until ``find`` (a JS expression of ``arg``) gives an element,
+    then click it through the DOM. A page that is not in front, or busy rendering with
+    software WebGL, may get no animation frames for a while, and Playwright's own click
+    waits for frames (its actionability checks, then the navigations a click may start)."""
+    page.wait_for_function(f"arg => !!({find})", arg=arg, polling=250, timeout=T_MS)
+    page.evaluate(f"arg => ({_DISPATCH})({find})", arg)
+
+
 def open_tab(page, name: str) -> None:
-    """Click a panel tab through the DOM: a page that is not in front may get no animation
-    frames, and Playwright's actionability checks wait for frames."""
-    page.wait_for_function(f"!!document.querySelector('[role=tab][title={name}]')", polling=250, timeout=T_MS)
-    page.evaluate("""name => { const el = document.querySelector(`[role=tab][title=${name}]`);
-        for (const t of ['pointerdown', 'mousedown', 'pointerup', 'mouseup', 'click'])
-          el.dispatchEvent(new (t.startsWith('pointer') ? PointerEvent : MouseEvent)(
-            t, {bubbles: true, cancelable: true, button: 0, isPrimary: true})); }""", name)
+    """Click the panel tab titled ``name``."""
+    _dom_click(page, "document.querySelector(`[role=tab][title=${arg}]`)", name)
+
+
+def click_button(page, label: str) -> None:
+    """Click the (one) button whose text is ``label``."""
+    _dom_click(page, "[...document.querySelectorAll('button')].find(b => b.innerText.trim() === arg)", label)
 
 
 def wait_text(page, text: str) -> None:

@@ -33,3 +33,19 @@ def pytest_collection_modifyitems(config, items):
         marks.setdefault(it.path, set()).update(m.name for m in it.iter_markers())
     rank = {f: 0 if "browser" in m else 1 if "slow" in m else 2 for f, m in marks.items()}
     items.sort(key=lambda it: rank[it.path])  # stable: collection order within a rank and a file
+
+
+_NICE = 10  # how far an xdist worker lowers itself for the tests that are not browser tests
+_niced = False
+
+
+def pytest_runtest_setup(item):
+    """Under ``make test``'s xdist workers, a worker lowers its CPU priority (once: it cannot
+    raise it again) when it starts a test without the browser mark. The other worker's
+    headless Chromium then renders first: its software WebGL is what the browser tests'
+    waits (bounded at ``browser_util.T``) wait for, while compute tests only take longer."""
+    global _niced
+    if not _niced and os.environ.get("PYTEST_XDIST_WORKER") and item.get_closest_marker("browser") is None:
+        os.nice(_NICE)
+        _niced = True
+

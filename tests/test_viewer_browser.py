@@ -15,7 +15,7 @@ from viewer.design import DesignModel
 from viewer.sample import OFFSET, sample_result
 
 pytestmark = pytest.mark.browser
-from browser_util import ARGS, CHROMIUM, SCENE_CANVAS, T, T_MS, H, W, open_tab, wait_text, wait_until  # noqa: F401
+from browser_util import ARGS, CHROMIUM, SCENE_CANVAS, T, T_MS, H, W, click_button, open_tab, wait_text, wait_until  # noqa: F401
 
 
 
@@ -105,8 +105,8 @@ def test_page_loads_with_all_panels_and_renders(session):
     for words in ("as-built", "proposal", "unsupported sets", "colour points by", "point size",
                   "colour bolts by", "plane opacity", "navigation"):
         assert words in text, words
-    page.get_by_role("tab", name="Sets").click()
-    assert "unsupported" in page.inner_text("body")
+    open_tab(page, "Sets")
+    wait_text(page, "unsupported")
     wait_until(lambda: session.app.stereo.renders >= 1, 20, "stereonet image")
     assert session.app.stereo.error is None
     png = page.screenshot()
@@ -254,18 +254,18 @@ def test_add_and_remove_change_unsupported_sets(session):
                "the click handler finished (it selects the new bolt)")
     # remove the only bolt in set 1's cone through the Design tab's button
     s.app.select_bolt(5)
-    s.page.get_by_role("tab", name="Design").click()
-    s.page.get_by_role("button", name="remove").click()
+    open_tab(s.page, "Design")
+    click_button(s.page, "remove")
     try:
         wait_until(lambda: m.bolt(5).status == "removed" and "unsupported" in G.sets.content, T, "bolt removed")
     except AssertionError:
         print("DEBUG", m.bolt(5).status, m.counts(), G.sets.content, s.app.messages)
         raise
     assert m.counts().unsupported_set_ids == [1] == fresh(m).assessment.unsupported_set_ids
-    s.page.get_by_role("tab", name="Sets").click()
+    open_tab(s.page, "Sets")
     s.page.get_by_text("1 unsupported").wait_for(timeout=T_MS)  # the browser's sets panel shows it
-    s.page.get_by_role("tab", name="Design").click()
-    s.page.get_by_role("button", name="undo").click()
+    open_tab(s.page, "Design")
+    click_button(s.page, "undo")
     wait_until(lambda: m.counts().unsupported_set_ids == [], T, "undo")
 
 
@@ -286,9 +286,9 @@ def test_save_and_reload_proposal_reproduces_assessment(browser, result, tmp_pat
         page = browser.new_page(viewport={"width": W, "height": H})
         page.goto(f"http://127.0.0.1:{s.app.port}/")
         wait_until(lambda: s.app.server.get_clients(), 30, "client")
-        page.get_by_role("tab", name="Design").click()
+        open_tab(page, "Design")
         s.app.gui.save_path.value = str(tmp_path / "proposal.usda")  # the shared text box
-        page.get_by_role("button", name="save proposal").click()
+        click_button(page, "save proposal")
         wait_until(lambda: (tmp_path / "proposal.csv").is_file() and (tmp_path / "proposal.usda").is_file(),
                    15, "proposal written")
         page.close()
