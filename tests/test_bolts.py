@@ -866,3 +866,34 @@ def test_protrusion_finds_a_stub_bolt_and_not_a_rock_step_or_knob(arch):
         assert len(c) <= 2
     # a bar-piece ROI centre close by: no second ROI
     assert len(protrusion_centres(cent, curv, lin, BoltsConfig(), covered=head[None])) == 0
+
+
+def test_bar_piece_points_are_the_members_of_bar_piece_rois():
+    from compute.bolts.roi import RoiSet
+    from compute.bolts.stage import bar_piece_points
+
+    z = np.zeros((6, 3))
+    rois = RoiSet(z[:3], 0.15, np.arange(6), z, z.astype(np.float32), [np.array([0, 1]), np.array([1, 2]), np.array([4])])
+    assert bar_piece_points(rois) is None  # no protrusion ROI: every ROI is a bar-piece one
+    rois.from_protrusion = np.array([False, False, False])
+    assert bar_piece_points(rois) is None
+    rois.from_protrusion = np.array([False, True, False])
+    assert bar_piece_points(rois).tolist() == [True, True, False, False, True, False]
+
+
+def test_a_bolt_seen_only_in_a_protrusion_roi_needs_the_protrusion_score(arch):
+    """The stub bolt's only ROI comes from the protrusion candidates, so its mean bar
+    probability is held to ``protrusion_min_bolt_score``, not to ``min_bolt_score``."""
+    from dataclasses import replace
+
+    from compute.bolts.stage import detect
+
+    full, head, edge, top, cent, curv, lin = arch
+    cfg = replace(BoltsConfig(), protrusion=True, protrusion_min_bolt_score=0.0)
+    det = detect(cent, curv, full, cfg, linearity=lin)
+    assert det.rois.from_protrusion.all()
+    assert len(det.bolts) == 1 and np.linalg.norm(det.bolts[0].head - head) < 0.02
+    s = det.scores[0]
+    assert not detect(cent, curv, full, replace(cfg, protrusion_min_bolt_score=s + 1e-6), linearity=lin).bolts
+    strict = replace(cfg, min_bolt_score=0.999, protrusion_min_bolt_score=s - 1e-6)
+    assert len(detect(cent, curv, full, strict, linearity=lin).bolts) == 1

@@ -24,12 +24,16 @@ point has one among them. The counts come from every point. One ROI
 per connected group of protruding points, unless a bar-piece ROI lies within
 ``protrusion_skip_m``. All local frame, metres.
 
-Off by default (``bolts.protrusion``): the committed network, trained on bar-piece ROIs,
-turns the 6 more covered validation bolts into 3 more detections and 2 more false ones
-(50 TP / 5 FP against 47 / 3 at ``min_bolt_score`` 0.85); on the held-out drives s201,
-s202, s203 and 1050 into 196 / 20 against 181 / 10 (recall 0.683 against 0.631,
-precision 0.907 against 0.948), for 70 % more ROIs on s201 (606 against 357). Retrained
-on these ROIs (``train-bolts --protrusion``) it did no better on validation.
+A detection none of whose points lies in a bar-piece ROI must reach
+``protrusion_min_bolt_score`` (0.88) instead of ``min_bolt_score`` (0.85): the network
+sees more rock steps and knobs in these ROIs. Off by default (``bolts.protrusion``): the
+committed network, trained on bar-piece ROIs, turns the 6 more covered validation bolts
+into 2 more detections (49 TP / 3 FP against 47 / 3; 50 / 5 with one threshold of 0.85
+for all); on the held-out drives s201, s202, s203 and 1050 into 194 / 15 against 181 / 10
+(recall 0.676 against 0.631, precision 0.928 against 0.948; 196 / 20 with one threshold),
+for 70 % more ROIs on s201 (606 against 357). A false bolt can make an unsupported joint
+set look supported, so precision is kept first. Retrained on these ROIs
+(``train-bolts --protrusion``) the network did no better on validation.
 """
 from __future__ import annotations
 

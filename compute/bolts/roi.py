@@ -21,6 +21,7 @@ class RoiSet:
     pool_xyz: np.ndarray  # (U, 3)
     pool_feat: np.ndarray  # (U, 3) eigenvalues / their sum
     members: list[np.ndarray]  # R arrays of indices into the pool
+    from_protrusion: np.ndarray | None = None  # (R,) bool: cut around a protrusion candidate; None: none was
 
     def __len__(self) -> int:
         return len(self.centres)

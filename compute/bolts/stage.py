@@ -37,6 +37,7 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
     (``compute.bolts.protrusion``); otherwise the paper's path: ROIs
     covering every high-curvature (and, with ``linearity_percentile``, high-linearity)
     component."""
+    from_protrusion = None
     if cfg.prefilter:
         from compute.bolts.prefilter import bar_pieces
         from compute.errors import InputError
@@ -50,13 +51,16 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
             from compute.bolts.protrusion import protrusion_centres
 
             more = protrusion_centres(xyz, curvature, np.asarray(linearity), cfg, covered=centres)
+            from_protrusion = np.arange(len(centres) + len(more)) >= len(centres)
             centres = np.concatenate([centres, more])
     else:
         idx, comp = candidate_components(xyz, curvature, cfg.curvature_percentile,
                                          cfg.candidate_link_m, cfg.min_component_points,
                                          linearity, cfg.linearity_percentile)
         centres = roi_centres(xyz, idx, comp, cfg.roi_spacing_m)
-    return idx, cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
+    rois = cut_rois(full_xyz, centres, cfg.roi_radius_m, cfg.roi_feature_radius_m)
+    rois.from_protrusion = from_protrusion
+    return idx, rois
 
 
 def segment(rois: RoiSet, cfg) -> np.ndarray:
@@ -77,6 +81,18 @@ def _valid(g: BoltGeom, cfg) -> bool:
     return (cfg.min_exposed_m <= g.exposed_length_m <= cfg.max_exposed_m
             and g.radial_rms_m <= cfg.max_radial_rms_m
             and not g.radius_m < cfg.bar_min_radius_m)  # nan (too few points to fit): not tested
+
+
+def bar_piece_points(rois: RoiSet) -> np.ndarray | None:
+    """(U,) bool: the pool points inside a bar-piece ROI; None when no ROI came from the
+    protrusion candidates (then every one is a bar-piece ROI)."""
+    fp = rois.from_protrusion
+    if fp is None or not fp.any():
+        return None
+    seen = np.zeros(len(rois.pool_idx), dtype=bool)
+    for r in np.flatnonzero(~fp):
+        seen[rois.members[r]] = True
+    return seen
 
 
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
@@ -101,7 +117,10 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
         groups = [(bidx[g], float(prob[bidx[g]].mean())) for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
-        groups = [(m, sc) for m, sc in groups if sc >= cfg.min_bolt_score]
+        # a group seen only in protrusion ROIs (more rock steps and knobs there) needs the higher score
+        seen = bar_piece_points(rois)
+        groups = [(m, sc) for m, sc in groups
+                  if sc >= (cfg.min_bolt_score if seen is None or seen[m].any() else cfg.protrusion_min_bolt_score)]
         rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m, _ in groups], cfg.roof_normal_scale_m)
         for members, score in groups:
             g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
