@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -46,7 +47,19 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def _peak_mib(who=resource.RUSAGE_SELF) -> float:
-    """Peak resident memory (MiB) of this process, or of its largest finished child."""
+    """Peak resident memory (MiB) of this process, or of its largest finished child.
+
+    For this process it is Linux's VmHWM (the high-water mark of this program image, reset
+    by exec), since ``ru_maxrss`` outlives an exec; elsewhere ``ru_maxrss``.
+    """
+    if who == resource.RUSAGE_SELF:
+        try:
+            with open("/proc/self/status") as f:
+                for line in f:
+                    if line.startswith("VmHWM:"):
+                        return int(line.split()[1]) / 1024.0
+        except OSError:
+            pass
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
@@ -270,12 +283,18 @@ def main(args) -> int:
 
     scan = Path(args.scan)
     if not scan.exists() and scan == DEFAULT_SCAN:
-        # a fresh checkout: make the paper-sized drive once (about a minute of CPU, 5.8 GB peak)
+        # a fresh checkout: make the paper-sized drive once (about a minute of CPU, 5.3 GiB peak)
         from compute.synthetic.config import SimConfig
         from compute.synthetic.simulate import simulate, write_sim
 
         print(f"bench: simulating the paper-sized drive into {scan.parent} (seed 201) ...", flush=True)
         write_sim(scan.parent, simulate(SimConfig.paper(seed=201)))
+        # start again in a new program image, so the peak memory printed is the pipeline's
+        # (VmHWM), not the simulator's (5.3 GiB when it ran in this process)
+        print("bench: restarting to time the pipeline on it", flush=True)
+        again = ["bench", str(scan), "--sections", args.sections, "--slab-m", str(args.slab_m)]
+        os.execv(sys.executable, [sys.executable, "-m", "compute.cli", *again,
+                                  *(["--json", args.json] if args.json else [])])
     if not scan.exists():
         raise InputError(f"bench scan {scan} does not exist; make it with `rocksupport simulate "
                          f"{scan.parent} --preset paper --seed 201` or name another scan")
