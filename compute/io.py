@@ -140,6 +140,14 @@ def _read_pcd(path: Path):
     return xyz, cols.get("intensity")
 
 
+def _file_line(msg: str, skip: int) -> str:
+    """numpy.loadtxt's 'at row R' (0-based, after ``skip`` skipped lines) as the file's
+    1-based line number, so the message points at the line an editor shows."""
+    import re
+
+    return re.sub(r"at row (\d+)", lambda m: f"at line {int(m.group(1)) + skip + 1}", msg).rstrip(".")
+
+
 def _read_xyz(path: Path):
     """Text columns x y z [intensity or more], separated by spaces, tabs, commas or ';'."""
     with open(path, "r", errors="replace") as f:
@@ -163,7 +171,7 @@ def _read_xyz(path: Path):
     try:
         a = np.loadtxt(path, dtype=np.float64, delimiter=delim, skiprows=skip, usecols=use, ndmin=2)
     except ValueError as e:
-        raise InputError(f"{path}: malformed text rows ({e})") from None
+        raise InputError(f"{path}: malformed text rows ({_file_line(str(e), skip)})") from None
     return a[:, :3], (a[:, 3] if a.shape[1] > 3 else None)
 
 

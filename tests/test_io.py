@@ -169,3 +169,14 @@ def test_ply_memory_map_reads_the_same_columns_and_leaves_the_file(tmp_path):
     mapped["x"][:] = 0.0  # copy-on-write: the columns are writable, the file unchanged
     del mapped
     assert path.read_bytes() == before
+
+
+def test_a_bad_text_row_is_named_by_its_line_in_the_file(tmp_path, cloud):
+    """After a header line and 200 good rows, the bad value is on line 202 of the file."""
+    xyz, _ = cloud
+    rows = ["x y z"] + [" ".join(f"{v:.3f}" for v in r) for r in xyz[:200]] + ["1.0 2.0 abc"]
+    p = tmp_path / "s.xyz"
+    p.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=r"'abc'.* at line 202, column 3") as e:
+        read_points(p)
+    assert str(p) in str(e.value)
