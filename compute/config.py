@@ -16,6 +16,30 @@ def _check(cond: bool, name: str, value, want: str) -> None:
         raise InputError(f"option {name}={value!r} is out of range ({want})")
 
 
+_KINDS = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "a string"}
+
+
+def typed_option(name: str, annotation: str, value):
+    """``value`` (from JSON or the service) for the option ``name`` ("stage.field") whose
+    dataclass annotation is ``annotation`` ("float", "int", "bool", "str", "float | None",
+    ...): an int where a float is wanted becomes a float; anything else of the wrong kind
+    is an InputError naming the option, the value and the kind wanted."""
+    kinds = [k.strip() for k in str(annotation).split("|")]
+    if value is None and "None" in kinds:
+        return None
+    for k in kinds:
+        if k == "bool" and isinstance(value, bool):
+            return value
+        if k == "int" and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if k == "float" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if k == "str" and isinstance(value, str):
+            return value
+    want = " or ".join(_KINDS.get(k, "null" if k == "None" else k) for k in kinds)
+    raise InputError(f"option {name}={value!r} must be {want}")
+
+
 @dataclass
 class ReadConfig:
     max_points: int = 200_000_000  # refuse larger scans rather than run out of memory
@@ -278,7 +302,7 @@ class BoltsConfig:
                self.bar_max_surface_angle_deg, "0..90 deg (90: off)")
         _check(0.05 <= self.bar_surface_scale_m <= 2, "bolts.bar_surface_scale_m", self.bar_surface_scale_m, "0.05..2 m")
         _check(0 <= self.bar_min_radius_m <= 0.05, "bolts.bar_min_radius_m", self.bar_min_radius_m, "0..0.05 m")
-        _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0..1")
+        _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0 <= x < 1")
         _check(0 <= self.protrusion_min_bolt_score <= 1, "bolts.protrusion_min_bolt_score",
                self.protrusion_min_bolt_score, "0..1 (1: only bolts seen from a bar piece)")
 

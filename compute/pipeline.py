@@ -167,19 +167,21 @@ def run_pipeline(
 
 def config_from_dict(d: dict):
     """PipelineConfig from a nested dict {stage: {field: value}}; unknown keys are errors."""
-    from compute.config import PipelineConfig
+    from compute.config import PipelineConfig, typed_option
     from compute.errors import InputError
 
     cfg = PipelineConfig()
     for stage, values in (d or {}).items():
         if not hasattr(cfg, stage):
             raise InputError(f"options: unknown stage {stage!r}")
+        if not isinstance(values, dict):
+            raise InputError(f"options: {stage} must be an object {{option: value}}, not {values!r}")
         sub = getattr(cfg, stage)
         names = {f.name: f for f in dataclasses.fields(sub)}
         for k, v in values.items():
             if k not in names:
                 raise InputError(f"options: unknown option {stage}.{k}")
-            setattr(sub, k, v)
+            setattr(sub, k, typed_option(f"{stage}.{k}", names[k].type, v))
         if hasattr(sub, "validate"):
             sub.validate()
     return cfg

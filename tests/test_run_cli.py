@@ -74,6 +74,31 @@ def test_bad_config_option(tmp_path, run_out, capsys):
     assert rc == 2 and "joint_sets.planarity_min" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("opts, match", [
+    ({"features": {"radius_m": "abc"}}, "option features.radius_m='abc' must be a number or null"),
+    ({"bolts": {"protrusion": 1}}, "option bolts.protrusion=1 must be true or false"),
+    ({"bolts": {"min_bolt_points": 20.5}}, "option bolts.min_bolt_points=20.5 must be an integer"),
+    ({"bolts": {"method": 3}}, "option bolts.method=3 must be a string"),
+    ({"bolts": 3}, "options: bolts must be an object"),
+])
+def test_config_values_of_the_wrong_kind_are_named(opts, match):
+    """The same check serves the CLI's --config and the service's job options."""
+    from compute.errors import InputError
+    from compute.pipeline import config_from_dict
+
+    with pytest.raises(InputError) as e:
+        config_from_dict(opts)
+    assert match in str(e.value)
+
+
+def test_config_takes_an_integer_for_a_float_and_null_where_allowed():
+    from compute.pipeline import config_from_dict
+
+    cfg = config_from_dict({"bolts": {"roi_radius_m": 1, "weights": None}, "features": {"radius_m": None}})
+    assert cfg.bolts.roi_radius_m == 1.0 and isinstance(cfg.bolts.roi_radius_m, float)
+    assert cfg.bolts.weights is None and cfg.features.radius_m is None
+
+
 def test_help_is_import_light():
     code = ("import sys; from compute.cli import build_parser; build_parser('run');"
             "print(any(m in sys.modules for m in ('scipy', 'numba', 'fast_hdbscan', 'open3d')))")
