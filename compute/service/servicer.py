@@ -64,32 +64,10 @@ def _guard(fn):
 
 
 def check_options(options: dict):
-    """Validate nested pipeline options (names, types, ranges) -> PipelineConfig."""
-    import dataclasses
-
-    from compute.config import PipelineConfig
+    """Validate nested pipeline options (names, kinds, ranges) -> PipelineConfig: the same
+    checks as the CLI's --config (``pipeline.config_from_dict``)."""
     from compute.pipeline import config_from_dict
 
-    base = PipelineConfig()
-    for stage, values in options.items():
-        sub = getattr(base, stage, None)
-        if sub is None or not dataclasses.is_dataclass(sub):
-            raise InputError(f"options: unknown stage {stage!r}")
-        if not isinstance(values, dict):
-            raise InputError(f"options: {stage} must map option names to values")
-        for k, v in values.items():
-            if not hasattr(sub, k):
-                raise InputError(f"options: unknown option {stage}.{k}")
-            default = getattr(sub, k)
-            if default is None or v is None:
-                continue
-            ok = isinstance(v, type(default)) or (isinstance(default, float) and isinstance(v, int)
-                                                   and not isinstance(v, bool))
-            if isinstance(default, int) and not isinstance(default, bool) and isinstance(v, bool):
-                ok = False
-            if not ok:
-                raise InputError(f"option {stage}.{k}={v!r} has type {type(v).__name__}, "
-                                 f"expected {type(default).__name__}")
     try:
         return config_from_dict(options)
     except (TypeError, ValueError) as e:
