@@ -381,23 +381,33 @@ def processed(ctx) -> np.ndarray:
 
 def floor_stage(ctx, cfg) -> None:
     """Cloth-simulation floor removal -> ctx.xyz without floor, ctx.floor_xyz."""
+    import time
+
     xyz = processed(ctx)
     tree = None
+    parts = {}  # seconds per step, for ``make bench``
+    t0 = time.perf_counter()
     if ctx.spacing is not None:
         ps = ctx.spacing
     else:  # its tree serves the spacing stage too (``point_spacing(..., keep=...)``)
         tree = spacing_tree(xyz)
         ps = point_spacing(xyz, tree=tree)
+        parts["spacing_tree"] = time.perf_counter() - t0
     res = cfg.cloth_resolution_factor * ps
     ctx.progress("floor", 0.2, f"cloth simulation, resolution {res:.3f} m, {cfg.iterations} iterations")
+    t0 = time.perf_counter()
     floor = cloth_floor(xyz, res, cfg.iterations, cfg.threshold_m, cfg.rigidness)
+    parts["cloth"] = time.perf_counter() - t0
     ctx.check_cancel()
     if cfg.wall_foot and floor.any():
         ctx.progress("floor", 0.8, "giving back the foot of the walls")
+        t0 = time.perf_counter()
         back = wall_foot(xyz, floor, cfg.wall_foot_radius_m, cfg.wall_foot_cell_m,
                          cfg.wall_foot_min_height_m, cfg.wall_foot_max_normal_z)
+        parts["wall_foot"] = time.perf_counter() - t0
         ctx.extra["wall_foot_points"] = int(back.sum())
         floor &= ~back
+    ctx.extra["floor_parts_s"] = {k: round(v, 3) for k, v in parts.items()}
     if floor.all():
         ctx.result.messages.append("floor removal classified every point as floor; kept them all")
         floor[:] = False
