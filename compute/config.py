@@ -27,6 +27,8 @@ def typed_option(name: str, annotation: str, value):
     kinds = [k.strip() for k in str(annotation).split("|")]
     if value is None and "None" in kinds:
         return None
+    if any(k not in _KINDS and k != "None" for k in kinds):
+        return value  # a kind this check does not know (a tuple, a list): validate() decides
     for k in kinds:
         if k == "bool" and isinstance(value, bool):
             return value

@@ -91,6 +91,13 @@ def test_config_values_of_the_wrong_kind_are_named(opts, match):
     assert match in str(e.value)
 
 
+def test_typed_option_leaves_kinds_it_does_not_know_to_validate():
+    from compute.config import typed_option
+
+    assert typed_option("x.pair", "tuple[float, float]", [1, 2]) == [1, 2]
+    assert typed_option("x.size", "float | None", 2) == 2.0
+
+
 def test_config_takes_an_integer_for_a_float_and_null_where_allowed():
     from compute.pipeline import config_from_dict
 
