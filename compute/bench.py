@@ -295,10 +295,11 @@ def main(args) -> int:
         write_sim(scan.parent, simulate(SimConfig.paper(seed=201)))
         # start again in a new program image, so the peak memory printed is the pipeline's
         # (VmHWM), not the simulator's (5.3 GiB when it ran in this process)
-        print("bench: restarting to time the pipeline on it", flush=True)
-        again = ["bench", str(scan), "--sections", args.sections, "--slab-m", str(args.slab_m)]
-        os.execv(sys.executable, [sys.executable, "-m", "compute.cli", *again,
-                                  *(["--json", args.json] if args.json else [])])
+        if scan.exists():  # (else the error below, not a second simulation)
+            print("bench: restarting to time the pipeline on it", flush=True)
+            again = ["bench", str(scan), "--sections", args.sections, "--slab-m", str(args.slab_m)]
+            os.execv(sys.executable, [sys.executable, "-m", "compute.cli", *again,
+                                      *(["--json", args.json] if args.json else [])])
     if not scan.exists():
         raise InputError(f"bench scan {scan} does not exist; make it with `rocksupport simulate "
                          f"{scan.parent} --preset paper --seed 201` or name another scan")
