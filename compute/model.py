@@ -59,6 +59,18 @@ def _from_dict(cls, d: dict):
     return cls(**kw)
 
 
+def _read_json(path: str | Path, name: str, what: str) -> tuple[Path, dict]:
+    """(file, parsed JSON) of ``path`` (a file, or a folder holding ``name``); ValueError
+    naming the file and ``what`` it should hold when it cannot be read or parsed."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / name
+    try:
+        return path, json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot read {what} ({e})") from None
+
+
 @dataclass
 class InputInfo:
     path: str
@@ -246,13 +258,7 @@ class Result:
     @classmethod
     def load(cls, path: str | Path, with_points: bool = False) -> "Result":
         """Read results.json (a folder or the file); ``with_points`` also reads points.ply."""
-        path = Path(path)
-        if path.is_dir():
-            path = path / "results.json"
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: cannot read results ({e})") from None
+        path, d = _read_json(path, "results.json", "results")
         try:
             r = cls.from_dict(d)
         except (ValueError, TypeError, AttributeError) as e:
@@ -330,13 +336,7 @@ class GroundTruth:
 
     @classmethod
     def load(cls, path: str | Path) -> "GroundTruth":
-        path = Path(path)
-        if path.is_dir():
-            path = path / "gt.json"
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: cannot read ground truth ({e})") from None
+        path, d = _read_json(path, "gt.json", "ground truth")
         if d.get("schema") != GT_SCHEMA:
             raise ValueError(f"{path}: unsupported ground-truth schema {d.get('schema')!r}")
         return cls(
