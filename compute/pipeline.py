@@ -171,8 +171,9 @@ def config_from_dict(d: dict):
     from compute.errors import InputError
 
     cfg = PipelineConfig()
+    stages = {f.name for f in dataclasses.fields(cfg)}
     for stage, values in (d or {}).items():
-        if not hasattr(cfg, stage):
+        if stage not in stages:  # not hasattr: 'validate' or '__class__' is no stage
             raise InputError(f"options: unknown stage {stage!r}")
         if not isinstance(values, dict):
             raise InputError(f"options: {stage} must be an object {{option: value}}, not {values!r}")

@@ -80,6 +80,8 @@ def test_bad_config_option(tmp_path, run_out, capsys):
     ({"bolts": {"min_bolt_points": 20.5}}, "option bolts.min_bolt_points=20.5 must be an integer"),
     ({"bolts": {"method": 3}}, "option bolts.method=3 must be a string"),
     ({"bolts": 3}, "options: bolts must be an object"),
+    ({"validate": {}}, "options: unknown stage 'validate'"),
+    ({"__class__": {}}, "options: unknown stage '__class__'"),
 ])
 def test_config_values_of_the_wrong_kind_are_named(opts, match):
     """The same check serves the CLI's --config and the service's job options."""
