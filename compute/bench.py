@@ -148,7 +148,7 @@ def bench_plain(scan: str | Path, ctx, cfg=None, slab_m: float = 4.0) -> list[di
     parts = ctx.extra.get("floor_parts_s") or {}
     if parts:  # the stage does more than the cloth: say what its seconds were spent on
         rows[-1]["note"] = "ours: " + ", ".join(f"{k.replace('_', ' ')} {v:.2f} s" for k, v in parts.items()) + \
-            (" (the tree serves the spacing stage too)" if "spacing_tree" in parts else "")
+            (" (that spacing's KD-tree serves the spacing stage too)" if "spacing" in parts else "")
     # spacing: the paper's 3-D Delaunay vs our kNN estimate, on the same slab of the cloud
     ax = np.argmax(np.ptp(xyz, axis=0))
     lo = float(np.median(xyz[:, ax])) - slab_m / 2

@@ -392,7 +392,7 @@ def floor_stage(ctx, cfg) -> None:
     else:  # its tree serves the spacing stage too (``point_spacing(..., keep=...)``)
         tree = spacing_tree(xyz)
         ps = point_spacing(xyz, tree=tree)
-        parts["spacing_tree"] = time.perf_counter() - t0
+        parts["spacing"] = time.perf_counter() - t0  # its KD-tree and PS
     res = cfg.cloth_resolution_factor * ps
     ctx.progress("floor", 0.2, f"cloth simulation, resolution {res:.3f} m, {cfg.iterations} iterations")
     t0 = time.perf_counter()
