@@ -237,13 +237,19 @@ class BoltsConfig:
     bar_split_max_lines: int = 4  # segments looked for per piece
     bar_max_surface_angle_deg: float = 65.0  # piece line vs surface normal (90: off; validation bolts <= 65)
     bar_surface_scale_m: float = 0.3  # surface normal from the processed cloud within this
-    min_bolt_score: float = 0.85  # a detection's mean bar probability (best F1 on validation drives 1090-1092)
+    # detection verifier (compute/bolts/verify.py, network method): a logistic regression over
+    # each detection's probabilities, size, radius and the points around its axis keeps it when
+    # its probability reaches min_verifier_prob (chosen on validation drives 1090-1092); off:
+    # the mean-probability thresholds below decide
+    verifier: bool = True
+    verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
+    min_verifier_prob: float = 0.65
+    min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
-    # standing clear above all the surface around them (short bars on big plates). Off by
-    # default: on validation drives 1090-1092 they put 60 of 68 bolts in ROIs instead of 54,
-    # but held out the network finds 7 % more bolts with 50 % more false ones (module docstring;
-    # a false bolt can make an unsupported set look supported)
-    protrusion: bool = False
+    # standing clear above all the surface around them (short bars on big plates). On
+    # validation drives 1090-1092 they put 60 of 68 bolts in ROIs instead of 51; the
+    # verifier keeps the extra false ones down (model card)
+    protrusion: bool = True
     protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
     protrusion_annulus_inner_m: float = 0.06  # lateral annulus (beyond a nut) ...
     protrusion_annulus_outer_m: float = 0.15  # ... whose points must all lie ...
@@ -255,8 +261,8 @@ class BoltsConfig:
     protrusion_ring_height_m: float = 0.015  # ... (within this along the normal): a bar is thin
     protrusion_link_m: float = 0.04  # link radius of the groups of protruding points
     protrusion_skip_m: float = 0.1  # no ROI for a group this close to a bar-piece ROI centre
-    # a detection none of whose points lies in a bar-piece ROI needs this mean bar probability
-    # instead of min_bolt_score (validation drives 1090-1092: 49 TP / 3 FP, against 50 / 5 at 0.85)
+    # verifier off: a detection none of whose points lies in a bar-piece ROI needs this mean bar
+    # probability instead of min_bolt_score (validation drives 1090-1092: 49 TP / 3 FP, against 50 / 5 at 0.85)
     protrusion_min_bolt_score: float = 0.88
 
     def validate(self):
@@ -305,6 +311,7 @@ class BoltsConfig:
         _check(0.05 <= self.bar_surface_scale_m <= 2, "bolts.bar_surface_scale_m", self.bar_surface_scale_m, "0.05..2 m")
         _check(0 <= self.bar_min_radius_m <= 0.05, "bolts.bar_min_radius_m", self.bar_min_radius_m, "0..0.05 m")
         _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0 <= x < 1")
+        _check(0 <= self.min_verifier_prob < 1, "bolts.min_verifier_prob", self.min_verifier_prob, "0 <= x < 1")
         _check(0 <= self.protrusion_min_bolt_score <= 1, "bolts.protrusion_min_bolt_score",
                self.protrusion_min_bolt_score, "0..1 (1: only bolts seen from a bar piece)")
 

@@ -889,7 +889,7 @@ def test_a_bolt_seen_only_in_a_protrusion_roi_needs_the_protrusion_score(arch):
     from compute.bolts.stage import detect
 
     full, head, edge, top, cent, curv, lin = arch
-    cfg = replace(BoltsConfig(), protrusion=True, protrusion_min_bolt_score=0.0)
+    cfg = replace(BoltsConfig(), verifier=False, protrusion=True, protrusion_min_bolt_score=0.0)
     det = detect(cent, curv, full, cfg, linearity=lin)
     assert det.rois.from_protrusion.all()
     assert len(det.bolts) == 1 and np.linalg.norm(det.bolts[0].head - head) < 0.02
@@ -897,3 +897,81 @@ def test_a_bolt_seen_only_in_a_protrusion_roi_needs_the_protrusion_score(arch):
     assert not detect(cent, curv, full, replace(cfg, protrusion_min_bolt_score=s + 1e-6), linearity=lin).bolts
     strict = replace(cfg, min_bolt_score=0.999, protrusion_min_bolt_score=s - 1e-6)
     assert len(detect(cent, curv, full, strict, linearity=lin).bolts) == 1
+
+
+# ---- detection verifier ----------------------------------------------------------------------
+def test_verifier_probability_equals_sklearn_on_the_same_fit():
+    """``Verifier.prob`` (numpy) is scikit-learn's predict_proba of the fitted regression."""
+    from sklearn.linear_model import LogisticRegression
+
+    from compute.bolts.verify import FEATURES, fit
+
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(400, len(FEATURES))) * rng.uniform(0.01, 3, len(FEATURES))
+    y = (X @ rng.normal(size=len(FEATURES)) + rng.normal(0, 0.5, 400)) > 0
+    v = fit(X, y)
+    ref = LogisticRegression(C=1.0, max_iter=5000).fit((X - X.mean(0)) / X.std(0), y)
+    Xt = rng.normal(size=(50, len(FEATURES)))
+    np.testing.assert_allclose(v.prob(Xt), ref.predict_proba((Xt - X.mean(0)) / X.std(0))[:, 1], atol=1e-9)
+
+
+def test_committed_verifier_loads_and_a_bad_file_is_named(tmp_path):
+    import json
+
+    from compute.bolts.verify import DEFAULT_VERIFIER, FEATURES, load_verifier
+    from compute.errors import InputError
+
+    v = load_verifier(str(DEFAULT_VERIFIER))
+    assert v.features == FEATURES and v.meta["true"] > 0 and min(v.meta["seeds"]) >= 1000
+    f = tmp_path / "v.json"
+    f.write_text(v.to_json())
+    x = np.linspace(0.1, 1, len(FEATURES))
+    assert load_verifier(str(f)).prob(x) == pytest.approx(v.prob(x))
+    for text, msg in (("{not json", "is not a verifier file"),
+                      (json.dumps({**json.loads(v.to_json()), "features": ["score"]}), "fit it again")):
+        bad = tmp_path / f"bad{len(text)}.json"
+        bad.write_text(text)
+        with pytest.raises(InputError, match=msg) as e:
+            load_verifier(str(bad))
+        assert str(bad) in str(e.value)
+    with pytest.raises(InputError, match="no verifier file"):
+        load_verifier(str(tmp_path / "missing.json"))
+
+
+def test_axis_counts_of_a_bar_with_nut_and_plate():
+    """Points placed in each counted zone around a bar standing 0.2 m out of a roof."""
+    from compute.bolts.verify import axis_counts
+
+    collar, axis = np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.0, 1.0])  # into the rock: up
+    out = -axis
+
+    def at(t, r, n):  # n points at distance t out of the rock, radius r from the axis
+        th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        return collar + np.outer(np.full(n, t), out) + r * np.c_[np.cos(th), np.sin(th), np.zeros(n)]
+
+    cloud = np.concatenate([at(0.15, 0.011, 7),  # bar core, outer half
+                            at(0.05, 0.011, 5),  # bar core, inner half (not counted as outer)
+                            at(0.15, 0.045, 3),  # shell on the outer half (also "near")
+                            at(0.06, 0.045, 2),  # shell on the inner half: "near" only
+                            at(0.02, 0.02, 4),  # nut ring
+                            at(0.005, 0.06, 6),  # plate ring
+                            at(0.3, 0.011, 9)])  # past the head: nothing
+    assert axis_counts(cloud, collar, axis, 0.2) == (7, 3, 5, 4, 6)
+
+
+def test_the_verifier_keeps_a_detection_at_its_probability(arch):
+    """With the verifier on, a detection is kept exactly when the verifier's probability of
+    its features reaches ``min_verifier_prob``; the features are reported for what is kept."""
+    from dataclasses import replace
+
+    from compute.bolts.stage import detect
+    from compute.bolts.verify import DEFAULT_VERIFIER, FEATURES, load_verifier
+
+    full, head, edge, top, cent, curv, lin = arch
+    cfg = replace(BoltsConfig(), verifier=True, protrusion=True, min_verifier_prob=0.0)
+    det = detect(cent, curv, full, cfg, linearity=lin)
+    assert len(det.bolts) == 1 and det.features.shape == (1, len(FEATURES))
+    assert det.features[0, FEATURES.index("protrusion_only")] == 1.0
+    p = float(load_verifier(str(DEFAULT_VERIFIER)).prob(det.features)[0])
+    assert not detect(cent, curv, full, replace(cfg, min_verifier_prob=p + 1e-6), linearity=lin).bolts
+    assert len(detect(cent, curv, full, replace(cfg, min_verifier_prob=max(p - 1e-6, 0)), linearity=lin).bolts) == 1

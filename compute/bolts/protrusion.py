@@ -24,16 +24,14 @@ point has one among them. The counts come from every point. One ROI
 per connected group of protruding points, unless a bar-piece ROI lies within
 ``protrusion_skip_m``. All local frame, metres.
 
-A detection none of whose points lies in a bar-piece ROI must reach
-``protrusion_min_bolt_score`` (0.88) instead of ``min_bolt_score`` (0.85): the network
-sees more rock steps and knobs in these ROIs. Off by default (``bolts.protrusion``): the
-committed network, trained on bar-piece ROIs, turns the 6 more covered validation bolts
-into 2 more detections (49 TP / 3 FP against 47 / 3; 50 / 5 with one threshold of 0.85
-for all); on the held-out drives s201, s202, s203 and 1050 into 194 / 15 against 181 / 10
-(recall 0.676 against 0.631, precision 0.928 against 0.948; 196 / 20 with one threshold),
-for 70 % more ROIs on s201 (606 against 357). A false bolt can make an unsupported joint
-set look supported, so precision is kept first. Retrained on these ROIs
-(``train-bolts --protrusion``) the network did no better on validation.
+On by default (``bolts.protrusion``), with the detection verifier (``compute.bolts.verify``)
+deciding which detections are bolts; one of its features is whether a detection was seen
+only in these ROIs, where the network meets more rock steps and knobs. Validation drives
+1090-1092 with both: 48 TP / 2 FP against 44 / 6 for the bar pieces and the 0.85 score
+threshold; held out (s201-s203, 1050) 197 / 10 against 179 / 6 (model card). With the
+verifier off, a detection none of whose points lies in a bar-piece ROI must reach
+``protrusion_min_bolt_score`` (0.88) instead of ``min_bolt_score`` (0.85). Retrained on
+these ROIs (``train-bolts --protrusion``) the network did no better on validation.
 """
 from __future__ import annotations
 

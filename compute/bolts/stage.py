@@ -26,6 +26,7 @@ class Detection:
     rois: RoiSet
     candidate_idx: np.ndarray  # (K,) processed-cloud indices of candidate points
     timings: dict[str, float] = field(default_factory=dict)
+    features: np.ndarray | None = None  # (B, F) ``verify.FEATURES`` per bolt (network method)
 
 
 def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
@@ -113,24 +114,41 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     is_bolt = prob > cfg.threshold
     pool_id = np.full(len(prob), -1, dtype=np.int32)
     bolts, scores = [], []
+    features = None
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
         groups = [(bidx[g], float(prob[bidx[g]].mean())) for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
-        # a group seen only in protrusion ROIs (more rock steps and knobs there) needs the higher score
         seen = bar_piece_points(rois)
-        groups = [(m, sc) for m, sc in groups
-                  if sc >= (cfg.min_bolt_score if seen is None or seen[m].any() else cfg.protrusion_min_bolt_score)]
+        verify = cfg.verifier and cfg.method == "dgcnn"
+        if not verify:  # a group seen only in protrusion ROIs (more rock steps and knobs there) needs the higher score
+            groups = [(m, sc) for m, sc in groups
+                      if sc >= (cfg.min_bolt_score if seen is None or seen[m].any() else cfg.protrusion_min_bolt_score)]
         rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m, _ in groups], cfg.roof_normal_scale_m)
+        kept = []
         for members, score in groups:
             g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
-            if g is None or not _valid(g, cfg) or head_cap_points(g, rock, tree) > cfg.head_cap_max_points:
-                continue
+            cap = head_cap_points(g, rock, tree) if g is not None and _valid(g, cfg) else None
+            if cap is not None and cap <= cfg.head_cap_max_points:
+                kept.append((members, score, g, cap))
+        if cfg.method == "dgcnn":
+            from compute.bolts.verify import detection_features
+
+            features = detection_features([k[2] for k in kept], [prob[k[0]] for k in kept],
+                                          [seen is not None and not seen[k[0]].any() for k in kept],
+                                          [k[3] for k in kept], rois.pool_xyz)
+            if verify:
+                from compute.bolts.verify import DEFAULT_VERIFIER, load_verifier
+
+                ok = load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER)).prob(features) >= cfg.min_verifier_prob
+                kept = [k for k, o in zip(kept, ok) if o]
+                features = features[ok]
+        for members, score, g, _ in kept:
             pool_id[members] = len(bolts)
             bolts.append(g)
             scores.append(score)
     tm["geometry"] = time.perf_counter() - t0
-    return Detection(bolts, scores, pool_id, prob, rois, cidx, tm)
+    return Detection(bolts, scores, pool_id, prob, rois, cidx, tm, features)
 
 
 def rock_near(xyz: np.ndarray, bars: list[np.ndarray], scale: float) -> tuple[np.ndarray, cKDTree]:
