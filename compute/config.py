@@ -206,6 +206,9 @@ class BoltsConfig:
     roi_feature_radius_m: float = 0.025  # covariance radius for ROI points (full resolution)
     instance_link_m: float = 0.03  # bar points closer than this belong to one bolt
     min_bolt_points: int = 20  # full-resolution bar points for a bolt (chosen on validation seeds)
+    # the collar lies at most this far beyond the bar points' inner end along the axis
+    # (nut 2 cm, domed plate and gap; validation 1090-1092: 99 % of true collars within 7 cm)
+    collar_max_depth_m: float | None = 0.06
     min_exposed_m: float = 0.02  # shorter protrusions are rejected
     max_exposed_m: float = 0.6  # longer "bars" are rejected (cables, pipes)
     max_radial_rms_m: float = 0.03  # bar points' RMS distance from the axis
@@ -277,6 +280,8 @@ class BoltsConfig:
                "0..roi_radius_m")
         _check(0.005 <= self.roi_feature_radius_m <= 0.2, "bolts.roi_feature_radius_m",
                self.roi_feature_radius_m, "0.005..0.2 m")
+        _check(self.collar_max_depth_m is None or 0 <= self.collar_max_depth_m <= 1, "bolts.collar_max_depth_m",
+               self.collar_max_depth_m, "None or 0..1 m")
         _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
         _check(self.head_cap_max_points >= 0, "bolts.head_cap_max_points", self.head_cap_max_points, ">= 0")
         _check(50 <= self.bar_linearity_percentile < 100, "bolts.bar_linearity_percentile",

@@ -466,6 +466,33 @@ def test_geometry_of_a_short_bolt_in_a_hollow():
     assert gm.roof_deviation_deg < 3.0
 
 
+def test_collar_of_a_bolt_on_a_knob_stays_near_the_plate():
+    """A bolt set on a knob of rock 8.5 cm wide standing 15 cm out of the roof: the rock just
+    outside the plate is the roof behind the knob, 15 cm deeper than the collar. The collar
+    is held within ``collar_max_depth_m`` of the bar's inner end; unbounded it goes 15 cm deep."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.geometry import bolt_geometry
+
+    rng = np.random.default_rng(8)
+    g = np.arange(-0.8, 0.8, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    z = 3.15 - np.where(np.hypot(x, y) < 0.085, 0.15, 0.0) + rng.normal(0, 0.002, x.size)
+    th = rng.uniform(0, 2 * np.pi, 3000)
+    side = np.c_[0.085 * np.cos(th), 0.085 * np.sin(th), 3.0 + rng.uniform(0, 0.15, 3000)]
+    collar = np.array([0.0, 0.0, 3.0])
+    bar, pn = make_bolt(rng, collar, [0, 0, 1.0], 0.12)
+    cent, _, _ = processed(np.concatenate([np.c_[x, y, z], side, bar, pn]))
+    tree = cKDTree(cent)
+    free = bolt_geometry(bar, cent, tree)
+    held = bolt_geometry(bar, cent, tree, collar_max_depth_m=BoltsConfig().collar_max_depth_m)
+    assert free.exposed_length_m - 0.12 > 0.1  # the failure the bound is for
+    inner = float(((bar - held.collar) @ held.axis).max())  # bar's inner end, relative to the collar
+    assert inner >= -BoltsConfig().collar_max_depth_m - 1e-9
+    assert abs(held.exposed_length_m - 0.12) <= BoltsConfig().collar_max_depth_m + 0.012
+    assert held.axis[2] > 0.99 and np.allclose(held.axis, free.axis)
+
+
 def test_head_cap_is_empty_beyond_a_bar_and_full_beyond_a_rib():
     """Past a bolt's head the line is empty; where the labelled piece is only the root of
     something that goes on (a rock rib, a hanger's bend) the cloud continues on the line."""

@@ -243,13 +243,16 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
                   ring: tuple[float, float] = (0.1, 0.3), surface_scale: float = 0.75,
                   exclude_m: float = 0.2, bar_radius: float | None = 0.011,
                   cap_m: tuple[float, float] = (0.05, 0.1),
-                  collar_ring: tuple[float, float] = (0.09, 0.16)) -> BoltGeom | None:
+                  collar_ring: tuple[float, float] = (0.09, 0.16),
+                  collar_max_depth_m: float | None = None) -> BoltGeom | None:
     """Geometry of one bolt from its bar points (P, 3) and the rock cloud (N, 3) + tree.
 
     ``bar_radius``: known bar radius for a cylinder fit of the axis (None: PCA only).
     ``cap_m`` = (radius, length): the rock points within radius of the line and up to
     length beyond each end of the bar decide which end is the collar (the fuller side).
-    None when there is no rock around it to define the surface.
+    ``collar_max_depth_m``: the collar lies at most this far along the axis beyond the bar
+    points' inner end (the nut and plate under the visible bar are a few cm tall); None: no
+    bound. None when there is no rock around it to define the surface.
     """
     c, d = fit_line(bar)
     near = np.sort(rock_tree.query_ball_point(c, surface_scale))  # sorted: same fit from any tree over these points
@@ -297,6 +300,10 @@ def bolt_geometry(bar: np.ndarray, rock_xyz: np.ndarray, rock_tree: cKDTree,
         pc_, pn = _plane(surf)
         tp = float(np.dot(pc_ - c, pn) / np.dot(d, pn)) if abs(np.dot(d, pn)) > 1e-6 else -np.inf
         collar = c + d * (tp if tp >= t.max() - 0.02 else float(t.max()))
+    if collar_max_depth_m is not None and (collar - c) @ d > t.max() + collar_max_depth_m:
+        # rock around the collar lying deeper than the plate (a bolt on a knob or rib): the
+        # surface there is not where the bar enters the rock
+        collar = c + d * (float(t.max()) + collar_max_depth_m)
     proj = (bar - collar) @ (-d)
     exposed = float(max(proj.max(), 0.0))
     head = collar - d * exposed

@@ -127,7 +127,8 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
         rock, tree = rock_near(xyz, [rois.pool_xyz[m] for m, _ in groups], cfg.roof_normal_scale_m)
         kept = []
         for members, score in groups:
-            g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m)
+            g = bolt_geometry(rois.pool_xyz[members], rock, tree, surface_scale=cfg.roof_normal_scale_m,
+                              collar_max_depth_m=cfg.collar_max_depth_m)
             cap = head_cap_points(g, rock, tree) if g is not None and _valid(g, cfg) else None
             if cap is not None and cap <= cfg.head_cap_max_points:
                 kept.append((members, score, g, cap))
