@@ -1002,3 +1002,15 @@ def test_the_verifier_keeps_a_detection_at_its_probability(arch):
     p = float(load_verifier(str(DEFAULT_VERIFIER)).prob(det.features)[0])
     assert not detect(cent, curv, full, replace(cfg, min_verifier_prob=p + 1e-6), linearity=lin).bolts
     assert len(detect(cent, curv, full, replace(cfg, min_verifier_prob=max(p - 1e-6, 0)), linearity=lin).bolts) == 1
+
+
+def test_evaluate_totals_pool_the_scans():
+    from compute.bolts.evaluate import totals
+
+    def scan(tp, fp, fn, rec, n):
+        b = {"bolts": {"min_20_points": {"tp": tp, "fp": fp, "fn": fn}}}
+        return {"dgcnn": b, "candidates": {"recalled": rec, "bolts": n}}
+
+    t = totals([scan(63, 2, 24, 75, 87), scan(13, 0, 6, 17, 19)], ("dgcnn",))
+    assert t["dgcnn"] == {"tp": 76, "fp": 2, "fn": 30, "precision": 76 / 78, "recall": 76 / 106}
+    assert t["candidates"] == {"recalled": 92, "bolts": 106, "recall": 92 / 106}

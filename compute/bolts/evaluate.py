@@ -2,9 +2,10 @@
 
 ``EVAL_SEEDS`` are the simulator seeds used for evaluation (every seed below 1000 is
 reserved too); ``rocksupport train-bolts`` refuses them. ``python -m
-compute.bolts.evaluate SEED ...`` simulates (or loads) each seed's scan, runs the
-pipeline up to the bolt stage with the network and the geometric baseline, and prints
-the candidate recall and both methods' scores side by side.
+compute.bolts.evaluate DIR ...`` runs, on each simulator output folder (``rocksupport
+simulate``: scan.ply, labels.ply, gt.json), the pipeline up to the bolt stage with the
+network and the geometric baseline, prints the candidate recall and both methods' scores
+per scan, then their counts pooled over all the scans (``totals``).
 """
 from __future__ import annotations
 
@@ -94,6 +95,25 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     return out
 
 
+def totals(results: list[dict], methods=("dgcnn", "geometric")) -> dict:
+    """Pooled bolt counts over ``evaluate_scan`` results: per method TP / FP / FN of the bolts
+    with >= 20 raw points, precision, recall; and the candidate recall."""
+    out = {}
+    for m in methods:
+        tp = fp = fn = 0
+        for r in results:
+            if m in r:
+                w = r[m]["bolts"]["min_20_points"]
+                tp, fp, fn = tp + w["tp"], fp + w["fp"], fn + w["fn"]
+        if tp + fp + fn:
+            out[m] = {"tp": tp, "fp": fp, "fn": fn, "precision": tp / (tp + fp) if tp + fp else None,
+                      "recall": tp / (tp + fn) if tp + fn else None}
+    hit = sum(r["candidates"]["recalled"] for r in results)
+    tot = sum(r["candidates"]["bolts"] for r in results)
+    out["candidates"] = {"recalled": hit, "bolts": tot, "recall": hit / tot if tot else None}
+    return out
+
+
 def main(argv=None) -> int:
     import argparse
     import json
@@ -103,15 +123,22 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m compute.bolts.evaluate", description=__doc__)
     p.add_argument("gt_dirs", nargs="+", help="simulator output folders (scan.ply, labels.ply, gt.json)")
     p.add_argument("--methods", default="dgcnn,geometric")
-    p.add_argument("--json", default=None, help="write all results to this file")
+    p.add_argument("--json", default=None, help="write the per-scan results and the totals to this file")
     a = p.parse_args(argv)
     allres = []
     for d in a.gt_dirs:
         r = evaluate_scan(d, tuple(a.methods.split(",")))
         allres.append(r)
         print(json.dumps(r, indent=1, default=str), flush=True)
+    tot = totals(allres, tuple(a.methods.split(",")))
+    for m, t in tot.items():
+        if m == "candidates":
+            print(f"all scans, candidate recall {t['recalled']}/{t['bolts']}")
+        else:
+            print(f"all scans, {m}: TP {t['tp']} / FP {t['fp']} / FN {t['fn']}, precision "
+                  f"{t['precision']:.3f}, recall {t['recall']:.3f}")
     if a.json:
-        atomic_write_text(a.json, json.dumps(allres, indent=1, default=str))
+        atomic_write_text(a.json, json.dumps({"scans": allres, "totals": tot}, indent=1, default=str))
     return 0
 
 
