@@ -90,6 +90,14 @@ def _vecs(items, attr: str) -> np.ndarray:
     return np.asarray([getattr(x, attr) for x in items], dtype=np.float64).reshape(-1, 3)
 
 
+def match_bolts(gt_bolts, bolts, max_dist_m: float) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """(pairs (GT index, detection index), distances (G, P) m): each detection's centroid
+    to each GT bolt's exposed bar segment (collar -> head), matched one-to-one within
+    ``max_dist_m``. gt_bolts and bolts: anything with collar/head resp. centroid (3,)."""
+    dist = point_segment_distance(_vecs(bolts, "centroid"), _vecs(gt_bolts, "collar"), _vecs(gt_bolts, "head")).T
+    return match_one_to_one(dist, max_dist_m), dist
+
+
 # ---- joint sets ----------------------------------------------------------------------------
 def _aligned_dip_dd(gt_normal: np.ndarray, normal: np.ndarray) -> tuple[float, float]:
     """Dip/dd of ``normal`` taken in the sense closest to ``gt_normal`` (upward).
@@ -208,8 +216,7 @@ def score_bolts(gt_bolts, bolts, cfg: ScoreConfig, raw=None, drive_length_m: flo
     from compute.orientation import axial_angle_deg
 
     cen = _vecs(bolts, "centroid")
-    dist = point_segment_distance(cen, _vecs(gt_bolts, "collar"), _vecs(gt_bolts, "head")).T  # (G, P)
-    pairs = match_one_to_one(dist, cfg.bolt_max_dist_m)
+    pairs, dist = match_bolts(gt_bolts, bolts, cfg.bolt_max_dist_m)
     matches = []
     for i, j in pairs:
         g, b = gt_bolts[i], bolts[j]

@@ -123,18 +123,14 @@ def seed_rows(seed: int, cache: Path, bcfg) -> tuple[np.ndarray, np.ndarray]:
 
     from compute.bolts.dataset import prepared_scan
     from compute.bolts.stage import detect
-    from compute.score import ScoreConfig, match_one_to_one, point_segment_distance
+    from compute.score import ScoreConfig, match_bolts
 
     d = prepared_scan(seed, "train", cache)
     cfg = dataclasses.replace(bcfg, verifier=False, min_bolt_score=0.0, protrusion_min_bolt_score=0.0)
     det = detect(d["xyz"], d["curvature"], d["clean_xyz"], cfg, linearity=d["linearity"])
     y = np.zeros(len(det.bolts), bool)
-    if det.bolts and d["gt_bolts"]:
-        cen = np.array([g.centroid for g in det.bolts])
-        dist = point_segment_distance(cen, np.array([g.collar for g in d["gt_bolts"]]),
-                                      np.array([g.head for g in d["gt_bolts"]])).T
-        for _, j in match_one_to_one(dist, ScoreConfig().bolt_max_dist_m):
-            y[j] = True
+    for _, j in match_bolts(d["gt_bolts"], det.bolts, ScoreConfig().bolt_max_dist_m)[0]:
+        y[j] = True
     return det.features, y
 
 
