@@ -1014,3 +1014,17 @@ def test_evaluate_totals_pool_the_scans():
     t = totals([scan(63, 2, 24, 75, 87), scan(13, 0, 6, 17, 19)], ("dgcnn",))
     assert t["dgcnn"] == {"tp": 76, "fp": 2, "fn": 30, "precision": 76 / 78, "recall": 76 / 106}
     assert t["candidates"] == {"recalled": 92, "bolts": 106, "recall": 92 / 106}
+
+
+def test_features_have_one_row_per_bolt_even_with_none():
+    """The network method always reports a (bolts, features) array, also on a roof with no
+    bolt (what ``verify.seed_rows`` stacks for training); the baseline reports none."""
+    from compute.bolts.stage import detect
+    from compute.bolts.verify import FEATURES
+
+    rng = np.random.default_rng(11)
+    xyz = make_roof(rng)
+    cent, curv, lin = processed(xyz)
+    det = detect(cent, curv, xyz, BoltsConfig(), linearity=lin)
+    assert det.bolts == [] and det.features.shape == (0, len(FEATURES))
+    assert detect(cent, curv, xyz, BoltsConfig(method="geometric"), linearity=lin).features is None

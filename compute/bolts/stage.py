@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from compute.bolts.candidates import candidate_components, label_groups, roi_centres
 from compute.bolts.geometry import BoltGeom, bolt_geometry, head_cap_points, instances
 from compute.bolts.roi import RoiSet, cut_rois
+from compute.bolts.verify import DEFAULT_VERIFIER, FEATURES, detection_features, load_verifier
 
 
 @dataclass
@@ -26,7 +27,7 @@ class Detection:
     rois: RoiSet
     candidate_idx: np.ndarray  # (K,) processed-cloud indices of candidate points
     timings: dict[str, float] = field(default_factory=dict)
-    features: np.ndarray | None = None  # (B, F) ``verify.FEATURES`` per bolt (network method)
+    features: np.ndarray | None = None  # (B, F) ``verify.FEATURES`` per bolt (network method; else None)
 
 
 def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
@@ -114,7 +115,7 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     is_bolt = prob > cfg.threshold
     pool_id = np.full(len(prob), -1, dtype=np.int32)
     bolts, scores = [], []
-    features = None
+    features = np.zeros((0, len(FEATURES))) if cfg.method == "dgcnn" else None
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
@@ -133,14 +134,10 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
             if cap is not None and cap <= cfg.head_cap_max_points:
                 kept.append((members, score, g, cap))
         if cfg.method == "dgcnn":
-            from compute.bolts.verify import detection_features
-
             features = detection_features([k[2] for k in kept], [prob[k[0]] for k in kept],
                                           [seen is not None and not seen[k[0]].any() for k in kept],
                                           [k[3] for k in kept], rois.pool_xyz)
             if verify:
-                from compute.bolts.verify import DEFAULT_VERIFIER, load_verifier
-
                 ok = load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER)).prob(features) >= cfg.min_verifier_prob
                 kept = [k for k, o in zip(kept, ok) if o]
                 features = features[ok]
