@@ -129,6 +129,7 @@ class Bolt:
     crossed_plane_ids: list[int] = field(default_factory=list)
     crossed_set_ids: list[int] = field(default_factory=list)
     inside_cone_set_ids: list[int] = field(default_factory=list)
+    confidence: float | None = None  # verifier's bolt probability (0-1); None: no verifier decided
 
 
 @dataclass

@@ -78,10 +78,12 @@ def bolts_csv(result) -> str:
                      _f(b.roof_deviation_deg, 2), *(_f(c, 3) for c in b.collar), *(_f(c, 3) for c in b.head),
                      _f(b.length_m, 3), b.point_count, _f(b.score, 3),
                      "" if not assessed or b.status == "removed" else int(b.id in outside),
-                     _ids(b.inside_cone_set_ids), _ids(b.crossed_set_ids), _ids(b.crossed_plane_ids)])
+                     _ids(b.inside_cone_set_ids), _ids(b.crossed_set_ids), _ids(b.crossed_plane_ids),
+                     _f(b.confidence, 3)])
     return _csv(["Bolt", "Status", "Trend", "Plunge", "Exposed Length m", "Roof Deviation deg",
                  "Collar X", "Collar Y", "Collar Z", "Head X", "Head Y", "Head Z", "Length m", "Points",
-                 "Score", "Outside All Cones", "Inside Cone Sets", "Crossed Sets", "Crossed Planes"], rows)
+                 "Score", "Outside All Cones", "Inside Cone Sets", "Crossed Sets", "Crossed Planes",
+                 "Confidence"], rows)
 
 
 # --------------------------------------------------------------------------- histograms

@@ -758,6 +758,8 @@ def test_network_finds_the_vertical_and_the_40_degree_bolt(which, request):
         assert np.dot(g.axis, axis) > 0
     dev40 = _match(det, *gt[1][:2])
     assert abs(dev40.roof_deviation_deg - 40) < 5
+    assert len(det.confidences) == len(det.bolts)  # the default verifier judged every reported bolt
+    assert all(BoltsConfig().min_verifier_prob <= c <= 1 for c in det.confidences)
 
 
 def test_network_no_bolt_roof_gives_zero_bolts():
@@ -1000,6 +1002,9 @@ def test_the_verifier_keeps_a_detection_at_its_probability(arch):
     assert len(det.bolts) == 1 and det.features.shape == (1, len(FEATURES))
     assert det.features[0, FEATURES.index("protrusion_only")] == 1.0
     p = float(load_verifier(str(DEFAULT_VERIFIER)).prob(det.features)[0])
+    assert det.confidences == [pytest.approx(p, abs=1e-12)]  # reported as the bolt's ``confidence``
+    assert detect(cent, curv, full, replace(cfg, verifier=False, protrusion_min_bolt_score=0.0),
+                  linearity=lin).confidences == [None]  # no verifier decided
     assert not detect(cent, curv, full, replace(cfg, min_verifier_prob=p + 1e-6), linearity=lin).bolts
     assert len(detect(cent, curv, full, replace(cfg, min_verifier_prob=max(p - 1e-6, 0)), linearity=lin).bolts) == 1
 

@@ -29,7 +29,7 @@ def full_result() -> Result:
                                [402311.5, 7005122.0, -1236.3]])],
         bolts=[Bolt(id=7, centroid=[402312.0, 7005122.0, -1236.5], head=[402312.0, 7005122.0, -1236.6],
                     collar=[402312.0, 7005122.0, -1236.4], axis=[0.0, 0.0, 1.0], exposed_length_m=0.2,
-                    roof_deviation_deg=4.5, trend_deg=0.0, plunge_deg=90.0, point_count=14, score=0.97,
+                    roof_deviation_deg=4.5, trend_deg=0.0, plunge_deg=90.0, point_count=14, score=0.97, confidence=0.88,
                     crossed_plane_ids=[3], crossed_set_ids=[0], inside_cone_set_ids=[0])],
         assessment=Assessment(cone_half_angle_deg=30.0, bolt_length_m=2.4, persistence_margin_m=0.0,
                               bolts_outside_all_cones=[], unsupported_set_ids=[], per_set_bolt_count={"0": 1},

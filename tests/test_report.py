@@ -50,6 +50,7 @@ def test_planes_and_poles_csv_match_the_planes():
 
 def test_bolts_csv_carries_the_assessment():
     r = _result()
+    r.bolts[1].confidence = 0.8125  # a detection the verifier judged; the others: no verifier
     rows = _rows(bolts_csv(r))
     assert len(rows) == len(r.bolts)
     outside = set(r.assessment.bolts_outside_all_cones)
@@ -61,7 +62,9 @@ def test_bolts_csv_carries_the_assessment():
             assert row["Outside All Cones"] == ""
         else:
             assert row["Outside All Cones"] == str(int(b.id in outside))
+        assert row["Confidence"] == ("" if b.confidence is None else f"{b.confidence:.3f}")
     assert any(row["Crossed Planes"] for row in rows)
+    assert {row["Confidence"] == "" for row in rows} == {True, False}  # the sample has both
 
 
 def test_report_is_self_contained_and_highlights_findings():

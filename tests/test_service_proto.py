@@ -35,7 +35,7 @@ def _result() -> m.Result:
                                  [402310.5, 7005121.0, -1237.9]])],
         bolts=[m.Bolt(id=7, centroid=[1.0, 2.0, 3.0], head=[1.0, 2.0, 2.9], collar=[1.0, 2.0, 3.1],
                       axis=[0.0, 0.0, 1.0], exposed_length_m=0.2, roof_deviation_deg=None,
-                      trend_deg=0.0, plunge_deg=90.0, point_count=40, score=0.93, length_m=None,
+                      trend_deg=0.0, plunge_deg=90.0, point_count=40, score=0.93, confidence=0.81, length_m=None,
                       status="asBuilt", crossed_plane_ids=[3], crossed_set_ids=[0], inside_cone_set_ids=[])],
         assessment=m.Assessment(cone_half_angle_deg=15.0, bolt_length_m=2.4, persistence_margin_m=0.0,
                                 bolts_outside_all_cones=[7], unsupported_set_ids=[0],

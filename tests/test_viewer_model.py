@@ -268,3 +268,21 @@ def test_view_command_prints_both_urls_and_serves(result, tmp_path):
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_bolt_table_sorts_by_confidence_and_the_selection_shows_it(result):
+    """Least sure detections first (proposals, judged by no verifier, last); the selected
+    bolt's panel gives its confidence, and none for a bolt without one."""
+    import dataclasses
+    import re
+
+    from viewer import tables
+
+    r = dataclasses.replace(result, bolts=[dataclasses.replace(b, confidence=None if i == 0 else 1 - 0.05 * i)
+                                           for i, b in enumerate(result.bolts)])
+    m = DesignModel(r)
+    ids = [int(x) for x in re.findall(r"<tr style='[^']*'><td style='padding:1px 3px'>(\d+)\*?</td>",
+                                      tables.bolts_html(m, "confidence"))]
+    assert ids == [b.id for b in r.bolts[1:][::-1]] + [r.bolts[0].id]
+    assert "detection confidence 0.95" in tables.selection_html(m, r.bolts[1].id)
+    assert "confidence" not in tables.selection_html(m, r.bolts[0].id)

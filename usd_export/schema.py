@@ -133,6 +133,8 @@ BOLT_FIELDS = [
     Field("plunge_deg", "plungeDeg", "double", "plunge of the downward bar direction (degrees)"),
     Field("point_count", "pointCount", "int", "detected bar points (count)"),
     Field("score", "score", "double", "detection confidence (0-1)"),
+    Field("confidence", "confidence", "double", "verifier's bolt probability (0-1); absent: no verifier decided",
+          True),
     Field("length_m", "lengthM", "double", "total bar length if known (m)", True),
     Field("status", "status", "token", "asBuilt | proposed | removed"),
     Field("crossed_set_ids", "crossedSetIds", "int[]", "ids of joint sets the embedded bar crosses"),

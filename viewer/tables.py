@@ -16,6 +16,7 @@ BOLT_SORT_KEYS = {
     "plunge": lambda b: b.plunge_deg,
     "crossings": lambda b: len(b.crossed_plane_ids),
     "status": lambda b: (bool(b.inside_cone_set_ids), b.status),
+    "confidence": lambda b: 2.0 if b.confidence is None else b.confidence,  # ascending: least sure first
 }
 _TABLE = "<table style='width:100%;font-size:0.78em;border-collapse:collapse'>"
 _BAD = "background:#ffd6d6"
@@ -97,7 +98,8 @@ def selection_html(model: DesignModel, bolt_id: int | None) -> str:
             f"collar {c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}<br>"
             f"exposed {b.exposed_length_m * 100:.1f} cm, length {model.length(b):.2f} m<br>"
             f"trend/plunge {b.trend_deg:.0f}/{b.plunge_deg:.0f}, roof deviation {dev}<br>"
-            f"inside cones of sets: {', '.join(map(str, b.inside_cone_set_ids)) or '<b>none</b>'}<br>"
+            + ("" if b.confidence is None else f"detection confidence {b.confidence:.2f}<br>")
+            + f"inside cones of sets: {', '.join(map(str, b.inside_cone_set_ids)) or '<b>none</b>'}<br>"
             f"ψ to set poles: {psi}<br>crosses: {crossing}")
 
 

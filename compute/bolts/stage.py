@@ -28,6 +28,7 @@ class Detection:
     candidate_idx: np.ndarray  # (K,) processed-cloud indices of candidate points
     timings: dict[str, float] = field(default_factory=dict)
     features: np.ndarray | None = None  # (B, F) ``verify.FEATURES`` per bolt (network method; else None)
+    confidences: list[float | None] = field(default_factory=list)  # verifier's probability per bolt; None: verifier off
 
 
 def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
@@ -35,7 +36,7 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
 
     With ``cfg.prefilter`` (default) one ROI per bar-like piece of linear points
     (``compute.bolts.prefilter``; needs ``linearity``) and, with ``cfg.protrusion``
-    (off by default), one per group of points standing clear of the surface around them
+    (on by default), one per group of points standing clear of the surface around them
     (``compute.bolts.protrusion``); otherwise the paper's path: ROIs
     covering every high-curvature (and, with ``linearity_percentile``, high-linearity)
     component."""
@@ -114,7 +115,7 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     t0 = time.perf_counter()
     is_bolt = prob > cfg.threshold
     pool_id = np.full(len(prob), -1, dtype=np.int32)
-    bolts, scores = [], []
+    bolts, scores, confidences = [], [], []
     features = np.zeros((0, len(FEATURES))) if cfg.method == "dgcnn" else None
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
@@ -137,16 +138,19 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
             features = detection_features([k[2] for k in kept], [prob[k[0]] for k in kept],
                                           [seen is not None and not seen[k[0]].any() for k in kept],
                                           [k[3] for k in kept], rois.pool_xyz)
-            if verify:
-                ok = load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER)).prob(features) >= cfg.min_verifier_prob
-                kept = [k for k, o in zip(kept, ok) if o]
-                features = features[ok]
-        for members, score, g, _ in kept:
+        conf = [None] * len(kept)
+        if verify:
+            p = load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER)).prob(features)
+            ok = p >= cfg.min_verifier_prob
+            kept = [k for k, o in zip(kept, ok) if o]
+            features, conf = features[ok], [float(v) for v in p[ok]]
+        for (members, score, g, _), c in zip(kept, conf):
             pool_id[members] = len(bolts)
             bolts.append(g)
             scores.append(score)
+            confidences.append(c)
     tm["geometry"] = time.perf_counter() - t0
-    return Detection(bolts, scores, pool_id, prob, rois, cidx, tm, features)
+    return Detection(bolts, scores, pool_id, prob, rois, cidx, tm, features, confidences)
 
 
 def rock_near(xyz: np.ndarray, bars: list[np.ndarray], scale: float) -> tuple[np.ndarray, cKDTree]:
@@ -212,13 +216,14 @@ def bolts_stage(ctx, cfg) -> None:
     ctx.check_cancel()
     ctx.bolt_id = processed_labels(ctx.xyz, det, cfg.label_reach_m)
     out = []
-    for i, (g, s) in enumerate(zip(det.bolts, det.scores)):
+    for i, (g, s, c) in enumerate(zip(det.bolts, det.scores, det.confidences)):
         tr, pl = line_trend_plunge(g.axis)
         out.append(Bolt(
             id=i, centroid=ctx.to_input_frame(g.centroid).tolist(), head=ctx.to_input_frame(g.head).tolist(),
             collar=ctx.to_input_frame(g.collar).tolist(), axis=[float(v) for v in g.axis],
             exposed_length_m=float(g.exposed_length_m), roof_deviation_deg=g.roof_deviation_deg,
             trend_deg=float(tr), plunge_deg=float(pl), point_count=int(g.point_count), score=float(s),
+            confidence=c,
         ))
     ctx.result.bolts = out
     ctx.extra["bolts_timings_s"] = {k: round(v, 4) for k, v in det.timings.items()}

@@ -85,7 +85,7 @@ class Plane(_message.Message):
     def __init__(self, id: _Optional[int] = ..., set_id: _Optional[int] = ..., centroid: _Optional[_Union[Vec3, _Mapping]] = ..., normal: _Optional[_Union[Vec3, _Mapping]] = ..., dip_deg: _Optional[float] = ..., dip_direction_deg: _Optional[float] = ..., point_count: _Optional[int] = ..., area_m2: _Optional[float] = ..., outline: _Optional[_Iterable[_Union[Vec3, _Mapping]]] = ...) -> None: ...
 
 class Bolt(_message.Message):
-    __slots__ = ("id", "centroid", "head", "collar", "axis", "exposed_length_m", "roof_deviation_deg", "trend_deg", "plunge_deg", "point_count", "score", "length_m", "status", "crossed_plane_ids", "crossed_set_ids", "inside_cone_set_ids")
+    __slots__ = ("id", "centroid", "head", "collar", "axis", "exposed_length_m", "roof_deviation_deg", "trend_deg", "plunge_deg", "point_count", "score", "length_m", "status", "crossed_plane_ids", "crossed_set_ids", "inside_cone_set_ids", "confidence")
     ID_FIELD_NUMBER: _ClassVar[int]
     CENTROID_FIELD_NUMBER: _ClassVar[int]
     HEAD_FIELD_NUMBER: _ClassVar[int]
@@ -102,6 +102,7 @@ class Bolt(_message.Message):
     CROSSED_PLANE_IDS_FIELD_NUMBER: _ClassVar[int]
     CROSSED_SET_IDS_FIELD_NUMBER: _ClassVar[int]
     INSIDE_CONE_SET_IDS_FIELD_NUMBER: _ClassVar[int]
+    CONFIDENCE_FIELD_NUMBER: _ClassVar[int]
     id: int
     centroid: Vec3
     head: Vec3
@@ -118,7 +119,8 @@ class Bolt(_message.Message):
     crossed_plane_ids: _containers.RepeatedScalarFieldContainer[int]
     crossed_set_ids: _containers.RepeatedScalarFieldContainer[int]
     inside_cone_set_ids: _containers.RepeatedScalarFieldContainer[int]
-    def __init__(self, id: _Optional[int] = ..., centroid: _Optional[_Union[Vec3, _Mapping]] = ..., head: _Optional[_Union[Vec3, _Mapping]] = ..., collar: _Optional[_Union[Vec3, _Mapping]] = ..., axis: _Optional[_Union[Vec3, _Mapping]] = ..., exposed_length_m: _Optional[float] = ..., roof_deviation_deg: _Optional[float] = ..., trend_deg: _Optional[float] = ..., plunge_deg: _Optional[float] = ..., point_count: _Optional[int] = ..., score: _Optional[float] = ..., length_m: _Optional[float] = ..., status: _Optional[str] = ..., crossed_plane_ids: _Optional[_Iterable[int]] = ..., crossed_set_ids: _Optional[_Iterable[int]] = ..., inside_cone_set_ids: _Optional[_Iterable[int]] = ...) -> None: ...
+    confidence: float
+    def __init__(self, id: _Optional[int] = ..., centroid: _Optional[_Union[Vec3, _Mapping]] = ..., head: _Optional[_Union[Vec3, _Mapping]] = ..., collar: _Optional[_Union[Vec3, _Mapping]] = ..., axis: _Optional[_Union[Vec3, _Mapping]] = ..., exposed_length_m: _Optional[float] = ..., roof_deviation_deg: _Optional[float] = ..., trend_deg: _Optional[float] = ..., plunge_deg: _Optional[float] = ..., point_count: _Optional[int] = ..., score: _Optional[float] = ..., length_m: _Optional[float] = ..., status: _Optional[str] = ..., crossed_plane_ids: _Optional[_Iterable[int]] = ..., crossed_set_ids: _Optional[_Iterable[int]] = ..., inside_cone_set_ids: _Optional[_Iterable[int]] = ..., confidence: _Optional[float] = ...) -> None: ...
 
 class Crossing(_message.Message):
     __slots__ = ("bolt_id", "plane_id", "set_id", "beta_deg", "depth_m", "point")
