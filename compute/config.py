@@ -135,11 +135,17 @@ class JointSetsConfig:
     cluster_selection: str = "leaf"  # HDBSCAN cluster selection: eom | leaf (eom merged sets on s202, s203)
     assign_angle_deg: float = 15.0  # planar points join the nearest set mean within this
     refine_iterations: int = 2  # re-estimate means from the assigned points this often
+    # HDBSCAN never selects the root of its tree, so a single tight pole cluster (a scan of
+    # one joint face) gives no cluster: then one set when this share of the normals lies
+    # within assign_angle_deg of their mean (curved shotcrete: ~0.2)
+    single_set_min_share: float = 0.5
 
     def validate(self):
         _check(0 <= self.planarity_min < 1, "joint_sets.planarity_min", self.planarity_min, "0..1")
         _check(self.min_cluster_size >= 2, "joint_sets.min_cluster_size", self.min_cluster_size, ">= 2")
         _check(self.min_samples >= 1, "joint_sets.min_samples", self.min_samples, ">= 1")
+        _check(0 < self.single_set_min_share <= 1, "joint_sets.single_set_min_share", self.single_set_min_share,
+               "0..1")
 
 
 @dataclass

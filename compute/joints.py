@@ -100,7 +100,9 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0) -> tuple[np.ndarray, 
     """Joint sets from unit normals (N, 3) of planar points.
 
     Returns (means (K, 3) upward unit, labels (N,) int32 in 0..K-1 or -1), sets ordered by
-    size. HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals.
+    size. HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals;
+    where it finds no cluster, all of them form one set if ``cfg.single_set_min_share`` of
+    them lie within ``cfg.assign_angle_deg`` of their mean (a scan of a single joint face).
     """
     import fast_hdbscan
 
@@ -119,6 +121,11 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0) -> tuple[np.ndarray, 
         if m.sum() >= 3:
             means.append(ori.orientation_tensor_mean(sub[m]))
             sizes.append(int(m.sum()))
+    if not means:  # one tight cluster has no split, and HDBSCAN never picks its root
+        m = ori.orientation_tensor_mean(sub)
+        near = np.abs(sub @ m) >= np.cos(np.radians(cfg.assign_angle_deg))
+        if near.mean() >= cfg.single_set_min_share:
+            means, sizes = [m], [int(near.sum())]
     means, sizes = _merge_means(means, sizes, cfg.merge_angle_deg)
     M = np.array(means).reshape(-1, 3)
     # refine: all points join the nearest mean within the assign angle; means re-estimated
@@ -897,6 +904,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
     for it in range(passes):
         grown = np.full(len(xyz), -1, dtype=np.int32)
         ok = np.flatnonzero(np.isfinite(means[:, 0]))
+        if len(ok) == 0:  # no set (e.g. a scan with no planar rock): no planes
+            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan)
         lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
         grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
         members = _members(grown, ok)

@@ -224,6 +224,25 @@ def test_curved_smooth_surface_gives_no_sets(tmp_path):
     assert any("no joint sets" in m or "no planar rock" in m for m in r.messages)
 
 
+@pytest.mark.parametrize("noise", [0.002, 0.005])
+def test_a_scan_of_one_joint_face_gives_one_set_and_its_plane(tmp_path, noise):
+    """One 3 m joint face: its tight pole cluster never splits, and HDBSCAN never selects
+    its tree's root, so without the single-set fallback the scan had no set at all."""
+    xyz, _, _, means = facets([(60, 120)], n_per_set=1, size=3.0, noise=noise, seed=6)
+    r, _ = _run(tmp_path, xyz)
+    assert len(r.sets) == 1 and len(r.planes) == 1, r.messages
+    assert ori.axial_angle_deg(r.sets[0].normal, means[0]) < 0.2
+    assert 0.9 * 9.0 < r.planes[0].area_m2 <= 9.0 * 1.01  # its border points are not planar
+
+
+def test_no_set_gives_no_planes_and_no_error(tmp_path):
+    """Zero sets (the curved surface) reach the plane stage: it returns no planes."""
+    rng = np.random.default_rng(8)
+    xyz = rng.uniform(0, 3, (60_000, 3))  # a volume of points: nothing planar
+    r, _ = _run(tmp_path, xyz)
+    assert r.sets == [] and r.planes == []
+
+
 def _rough_patch(rng, n, size, amp, wavelength):
     """A horizontal patch (n points, size m) undulating by ``amp`` m at ``wavelength`` m."""
     u, v = rng.uniform(0, size, n), rng.uniform(0, size, n)
