@@ -199,8 +199,9 @@ def _read_e57(path: Path):
             p = np.stack([d["cartesianX"], d["cartesianY"], d["cartesianZ"]], axis=1).astype(np.float64)
             parts.append(p)
             inten.append(d.get("intensity"))
-    except Exception as e_:  # libe57 raises its own exception types
-        raise InputError(f"{path}: cannot read E57 file ({e_})") from None
+    except Exception as e_:  # libe57 raises its own exception types, with a debug dump after line 1
+        first = (str(e_).strip().splitlines() or [type(e_).__name__])[0]
+        raise InputError(f"{path}: cannot read E57 file ({first})") from None
     if not parts:
         raise InputError(f"{path}: the E57 file holds no scans")
     xyz = np.concatenate(parts)

@@ -357,17 +357,26 @@ def outlier_stage(ctx, cfg) -> None:
     ctx.raw_xyz = ctx.raw_intensity = None  # free the raw copy; clean_xyz holds what is needed
 
 
+MIN_VOXELS = 10  # fewer occupied voxels cannot give features, sets or bolts
+
+
 def voxel_stage(ctx, cfg) -> None:
     """Voxel-grid downsampling (centroids) -> ctx.xyz, ctx.intensity."""
+    from compute.errors import InputError
+
     cache = ctx.extra.pop("voxel_cache", None)
     if cache is not None and abs(cache[0] - cfg.size_m) < 1e-12:
         ctx.xyz, ctx.intensity = cache[1], cache[2]
-        return
-    src = ctx.clean_xyz if ctx.clean_xyz is not None else _raw(ctx)
-    src_i = ctx.clean_intensity if ctx.clean_xyz is not None else ctx.raw_intensity
-    if ctx.clean_xyz is None:  # outlier stage disabled: the raw cloud is the clean cloud
-        ctx.clean_xyz, ctx.clean_intensity = src, src_i
-    ctx.xyz, _, _, ctx.intensity = voxel_grid_mean(src, cfg.size_m, src_i)
+    else:
+        src = ctx.clean_xyz if ctx.clean_xyz is not None else _raw(ctx)
+        src_i = ctx.clean_intensity if ctx.clean_xyz is not None else ctx.raw_intensity
+        if ctx.clean_xyz is None:  # outlier stage disabled: the raw cloud is the clean cloud
+            ctx.clean_xyz, ctx.clean_intensity = src, src_i
+        ctx.xyz, _, _, ctx.intensity = voxel_grid_mean(src, cfg.size_m, src_i)
+    if len(ctx.xyz) < MIN_VOXELS:
+        raise InputError(f"{ctx.scan_path}: only {len(ctx.xyz)} occupied {cfg.size_m} m voxel(s) from "
+                         f"{len(ctx.clean_xyz):,} points; at least {MIN_VOXELS} are needed (do the points "
+                         "coincide?)")
 
 
 def processed(ctx) -> np.ndarray:

@@ -104,6 +104,7 @@ def _ply(tmp_path, xyz, name="s.ply"):
     ("suffix", "unsupported scan format"),
     ("missing", "no such file"),
     ("pcd_trunc", "truncated"),
+    ("e57_garbage", r"cannot read E57 file \(checksum mismatch[^\n]*\)$"),
 ])
 def test_bad_inputs_are_clear_errors(tmp_path, cloud, case, match):
     xyz, _ = cloud
@@ -129,6 +130,9 @@ def test_bad_inputs_are_clear_errors(tmp_path, cloud, case, match):
         p.write_text("v 1 2 3\n")
     elif case == "missing":
         p = tmp_path / "nothere.ply"
+    elif case == "e57_garbage":  # libE57 appends a multi-line debug dump: only its first line is kept
+        p = tmp_path / "s.e57"
+        p.write_bytes(b"ASTM-E57" + b"\x01" * 2000)
     else:
         p = tmp_path / "s.pcd"
         p.write_bytes(b"FIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 500\nDATA binary\n" + b"\0" * 240)

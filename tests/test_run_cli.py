@@ -51,7 +51,8 @@ def test_run_writes_results_and_points(run_out):
     assert not [f for f in out.iterdir() if f.name.startswith(".")]  # no temp files left
 
 
-@pytest.mark.parametrize("case,match", [("ten", "only 10 points"), ("nan", "non-finite"), ("empty", "empty file")])
+@pytest.mark.parametrize("case,match", [("ten", "only 10 points"), ("nan", "non-finite"), ("empty", "empty file"),
+                                        ("coincident", "only 1 occupied 0.02 m voxel(s) from 500 points")])
 def test_bad_scans_exit_2_with_clear_message(tmp_path, case, match, capsys):
     p = tmp_path / "bad.ply"
     if case == "empty":
@@ -60,6 +61,8 @@ def test_bad_scans_exit_2_with_clear_message(tmp_path, case, match, capsys):
         xyz = np.random.default_rng(0).uniform(0, 1, (10 if case == "ten" else 500, 3))
         if case == "nan":
             xyz[3, 2] = np.nan
+        if case == "coincident":  # one point repeated: read passes, nothing is left to compute on
+            xyz[:] = [402310.0, 7005120.0, -1240.0]
         _write(p, xyz)
     rc = main(["run", str(p), "-o", str(tmp_path / "out"), "--no-bolts", "-q"])
     err = capsys.readouterr().err
