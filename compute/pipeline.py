@@ -133,6 +133,10 @@ def run_pipeline(
 ) -> tuple[Result, Context]:
     """Run every stage on ``scan``; write outputs into ``out_dir`` (None: write nothing)."""
     cfg = config if config is not None else default_config()
+    if out_dir is not None and Path(out_dir).exists() and not Path(out_dir).is_dir():
+        from compute.errors import InputError
+
+        raise InputError(f"output folder {out_dir}: exists and is not a folder")
     ctx = Context(
         scan_path=Path(scan),
         out_dir=None if out_dir is None else Path(out_dir),

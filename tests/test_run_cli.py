@@ -70,6 +70,17 @@ def test_bad_scans_exit_2_with_clear_message(tmp_path, case, match, capsys):
     assert not (tmp_path / "out" / "results.json").exists()
 
 
+def test_an_output_path_that_is_a_file_is_a_clear_error_before_any_work(tmp_path, capsys):
+    scan = tmp_path / "scan.ply"
+    _write(scan, np.random.default_rng(1).uniform(0, 1, (500, 3)))
+    out = tmp_path / "taken.txt"
+    out.write_text("keep me")
+    rc = main(["run", str(scan), "-o", str(out), "--no-bolts", "-q"])
+    err = capsys.readouterr().err
+    assert rc == 2 and f"output folder {out}: exists and is not a folder" in err and "Traceback" not in err
+    assert out.read_text() == "keep me"
+
+
 def test_bad_config_option(tmp_path, run_out, capsys):
     cfgf = tmp_path / "o.json"
     cfgf.write_text(json.dumps({"joint_sets": {"planarity_min": 3}}))
