@@ -250,6 +250,20 @@ def test_bad_option_is_named():
 
     with pytest.raises(InputError, match="angular_step_deg"):
         SimConfig.small(angular_step_deg=0.0)
+    with pytest.raises(InputError, match=r"seed=-5 is out of range"):
+        SimConfig.small(seed=-5)  # numpy's own ValueError came out of the generator as a traceback
+
+
+def test_simulate_cli_errors_are_clear(tmp_path, capsys):
+    from compute.cli import main
+
+    taken = tmp_path / "a_file"
+    taken.write_text("x")
+    assert main(["simulate", str(taken)]) == 2
+    assert f"output folder {taken}: exists and is not a folder" in capsys.readouterr().err
+    assert main(["simulate", str(tmp_path / "sim"), "--seed", "-5"]) == 2
+    err = capsys.readouterr().err
+    assert "seed=-5 is out of range" in err and "Traceback" not in err and not (tmp_path / "sim").exists()
 
 
 def test_step_walls_are_flagged_and_give_no_returns(sim):

@@ -49,6 +49,12 @@ def main(args) -> int:
 
     from compute.synthetic.simulate import simulate, write_sim
 
+    from pathlib import Path
+
+    from compute.errors import InputError
+
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"output folder {args.out}: exists and is not a folder")
     cfg = config_from_args(args)
     t0 = time.perf_counter()
     sim = simulate(cfg)

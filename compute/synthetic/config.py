@@ -158,6 +158,7 @@ class SimConfig:
             ("max_deviation_deg", self.max_deviation_deg, 0.0 <= self.max_deviation_deg <= 60.0,
              "0..60 deg"),
             ("mixed_pixel_p", self.mixed_pixel_p, 0.0 <= self.mixed_pixel_p <= 1.0, "0..1"),
+            ("seed", self.seed, 0 <= int(self.seed) < 2 ** 32, "0..2**32-1"),
         ]
         for name, val, ok, want in chk:
             if not ok:
