@@ -470,6 +470,29 @@ def configure(p: argparse.ArgumentParser) -> None:
                        metavar="X", help="default %(default)s")
 
 
+def check_same_scan(gt_dir, out_dir, gt_points: np.ndarray, points, max_median_m: float = 0.1,
+                    sample: int = 2000) -> None:
+    """InputError unless the result's processed points (``PointCloud``, input frame) lie on
+    the ground truth's raw scan gt_points (R, 3): the median distance from up to ``sample`` of
+    them to their nearest raw point must be at most ``max_median_m`` (voxel centroids of the
+    same scan: ~0.01 m). Scoring another scan's result would give a silent, meaningless score."""
+    from scipy.spatial import cKDTree
+
+    if points is None or gt_points is None or len(points.xyz) == 0 or len(gt_points) == 0:
+        return
+    xyz = np.asarray(points.xyz, dtype=np.float64)
+    q = xyz[np.random.default_rng(0).choice(len(xyz), min(sample, len(xyz)), replace=False)]
+    lo, hi = q.min(0) - 1.0, q.max(0) + 1.0  # a tree over the raw points near them only
+    near = np.asarray(gt_points)[np.all((gt_points >= lo) & (gt_points <= hi), axis=1)]
+    d = cKDTree(near).query(q, k=1)[0] if len(near) else np.full(len(q), np.inf)
+    med = float(np.median(d))
+    if not med <= max_median_m:
+        how = (f"median distance {med:.3g} m to the nearest ground-truth point, at most {max_median_m} m expected"
+               if np.isfinite(med) else "most lie over 1 m from every ground-truth point")
+        raise InputError(f"{out_dir}: its points do not lie on the scan of {gt_dir} ({how}): "
+                         "the result was computed from another scan")
+
+
 def main(args: argparse.Namespace) -> int:
     from compute.atomic import atomic_write_text
 
@@ -477,6 +500,7 @@ def main(args: argparse.Namespace) -> int:
     gt_dir, out_dir = Path(args.gt_dir), Path(args.out)
     gt, xyz, cls = load_ground_truth(gt_dir, with_points=not args.no_points)
     result = load_result(out_dir, with_points=not args.no_points)
+    check_same_scan(gt_dir, out_dir, xyz, result.points)
     s = score(gt, result, xyz, cls, cfg=cfg)
     s["gt_dir"], s["result_dir"] = str(gt_dir), str(out_dir)
     target = Path(args.json) if args.json else out_dir / "score.json"

@@ -1,5 +1,6 @@
 """Scorer correctness on hand-made ground truth and results (no simulator needed)."""
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -386,6 +387,24 @@ def test_cli_bad_inputs_give_clear_errors(case, tmp_path, capsys):
     (g / "labels.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 2\nproperty int class_id\nend_header\n0\n1\n")
     assert main(["score", str(g), str(out)]) == 2
     assert "labels.ply has 2 points" in capsys.readouterr().err
+
+
+def test_cli_refuses_a_result_of_another_scan(case, tmp_path, capsys):
+    """The same result with its points moved 3 m (another scan, e.g. the neighbouring drive)
+    is refused instead of being scored as a silent miss; 5 mm (voxel centroids) is fine."""
+    from compute.cli import main
+
+    g, out = _write_case(tmp_path, *case)
+    r = case[4]
+    pts = dataclasses.replace(r.points, xyz=r.points.xyz + [0.005, 0.0, 0.0])
+    pts.save(out / "points.ply")
+    assert main(["score", str(g), str(out)]) == 0
+    pts = dataclasses.replace(r.points, xyz=r.points.xyz + [3.0, 0.0, 0.0])
+    pts.save(out / "points.ply")
+    capsys.readouterr()
+    assert main(["score", str(g), str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "do not lie on the scan of" in err and "another scan" in err and "Traceback" not in err
 
 
 def test_recovery_scanned_leaves_out_faces_the_scanner_did_not_see(case):
