@@ -1009,6 +1009,23 @@ def test_the_verifier_keeps_a_detection_at_its_probability(arch):
     assert len(detect(cent, curv, full, replace(cfg, min_verifier_prob=max(p - 1e-6, 0)), linearity=lin).bolts) == 1
 
 
+def test_found_only_scores_the_segmentation_of_the_matched_bolts():
+    """GT bolts 4 (found as detection 0) and 5 (missed); detection 1 is false. Over all
+    points IoU 3 / 7; over the found bolt alone 3 / 4 (one of its bar points unlabelled)."""
+    from compute.bolts.evaluate import found_only
+    from compute.model import CLASS_ID
+    from compute.score import score_bolt_points
+
+    B, R, P = CLASS_ID["bolt"], CLASS_ID["rock"], CLASS_ID["plate_nut"]
+    cls = np.array([B, B, B, B, B, B, R, R, P])
+    gtb = np.array([4, 4, 4, 4, 5, 5, -1, -1, 4])
+    pred = np.array([0, 0, 0, -1, -1, -1, 1, -1, 0])
+    assert score_bolt_points(pred, cls)["iou"] == pytest.approx(3 / 7)
+    p2, c2 = found_only(pred, cls, gtb, [{"gt_id": 4, "id": 0}])
+    assert p2.tolist() == [0, 0, 0, -1, -1, -1, -1, -1, 0]
+    assert score_bolt_points(p2, c2)["iou"] == pytest.approx(3 / 4)
+
+
 def test_evaluate_totals_pool_the_scans():
     from compute.bolts.evaluate import totals
 

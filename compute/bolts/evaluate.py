@@ -5,7 +5,8 @@ reserved too); ``rocksupport train-bolts`` refuses them. ``python -m
 compute.bolts.evaluate DIR ...`` runs, on each simulator output folder (``rocksupport
 simulate``: scan.ply, labels.ply, gt.json), the pipeline up to the bolt stage with the
 network and the geometric baseline, prints the candidate recall and both methods' scores
-per scan, then their counts pooled over all the scans (``totals``).
+per scan (with the point IoU also over the found bolts alone, ``bolt_points_found``), then
+their counts pooled over all the scans (``totals``).
 """
 from __future__ import annotations
 
@@ -49,6 +50,21 @@ def roi_recall(gt_bolts, raw_xyz_local, raw_class, raw_bolt, centres, radius: fl
             "bar_point_coverage": float(inside.mean()) if len(bar) else None, "missed_gt_ids": missed}
 
 
+def found_only(pred_bolt_id, gt_class, gt_bolt_id, matches: list[dict]):
+    """(pred (N,), classes (N,)) for ``score.score_bolt_points`` restricted to the matched
+    bolts (``score_bolts``' matches: gt_id, id): predicted bolt points of unmatched
+    detections and GT bolt points of missed bolts count as rock. Its IoU measures how
+    well the found bolts are segmented; the full IoU also counts every missed bolt."""
+    import numpy as np
+
+    from compute.model import CLASS_ID
+
+    pred = np.where(np.isin(pred_bolt_id, [m["id"] for m in matches]), pred_bolt_id, -1)
+    cls = np.asarray(gt_class).copy()
+    cls[(cls == CLASS_ID["bolt"]) & ~np.isin(gt_bolt_id, [m["gt_id"] for m in matches])] = CLASS_ID["rock"]
+    return pred, cls
+
+
 def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     """Pipeline up to features on GT_DIR/scan.ply once, then the bolt stage per method,
     scored against the simulator's ground truth like ``rocksupport score``."""
@@ -80,6 +96,7 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
                                       cfg.bolts.roi_radius_m)}
     raw = _raw_index(raw_xyz, raw_cls)
     gt_cls = processed_point_classes(raw[0], raw[1], ctx.to_input_frame(ctx.xyz))
+    gt_bolt = processed_point_classes(raw[0], raw_bolt, ctx.to_input_frame(ctx.xyz))  # nearest raw point's bolt
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
@@ -88,9 +105,10 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
         res = {"seconds": round(time.perf_counter() - t0, 2), "cpu_seconds": round(time.process_time() - c0, 2),
                "timings": ctx.extra.get("bolts_timings_s")}
         s = score_bolts(gt.bolts, ctx.result.bolts, scfg, raw, _drive_length(gt))
-        s.pop("matches", None)
+        matches = s.pop("matches", [])
         res["bolts"] = s
         res["bolt_points"] = score_bolt_points(ctx.bolt_id, gt_cls)
+        res["bolt_points_found"] = score_bolt_points(*found_only(ctx.bolt_id, gt_cls, gt_bolt, matches))
         out[m] = res
     return out
 
