@@ -1026,6 +1026,23 @@ def test_found_only_scores_the_segmentation_of_the_matched_bolts():
     assert score_bolt_points(p2, c2)["iou"] == pytest.approx(3 / 4)
 
 
+def test_processed_bolt_ids_give_mixed_pixels_the_nearest_bar_id():
+    """A processed bar point whose nearest raw point is a mixed pixel (class bolt, no id)
+    takes the id of the nearest raw bar point that has one; rock stays -1."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.evaluate import processed_bolt_ids
+    from compute.model import CLASS_ID
+
+    B, R = CLASS_ID["bolt"], CLASS_ID["rock"]
+    raw = np.array([[0, 0, 0], [0, 0, 0.05], [1, 0, 0], [1, 0, 0.05], [5, 0, 0]], float)
+    cls = np.array([B, B, B, B, R])
+    bid = np.array([7, -1, 9, -1, -1])  # points 1 and 3: mixed pixels
+    q = raw + [0.001, 0, 0]
+    ids = processed_bolt_ids(cKDTree(raw), raw, cls, bid, q, cls)
+    assert ids.tolist() == [7, 7, 9, 9, -1]
+
+
 def test_evaluate_totals_pool_the_scans():
     from compute.bolts.evaluate import totals
 

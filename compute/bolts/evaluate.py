@@ -50,6 +50,24 @@ def roi_recall(gt_bolts, raw_xyz_local, raw_class, raw_bolt, centres, radius: fl
             "bar_point_coverage": float(inside.mean()) if len(bar) else None, "missed_gt_ids": missed}
 
 
+def processed_bolt_ids(raw_tree, raw_xyz, raw_class, raw_bolt, xyz, gt_class):
+    """GT bolt id (N,) of each processed point xyz (N, 3): its nearest raw point's; a bar
+    point whose nearest raw point has no id (the simulator's mixed pixels keep the class,
+    not the id) takes that of the nearest raw bar point with one. -1: no bolt."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from compute.model import CLASS_ID
+    from compute.score import processed_point_classes
+
+    ids = processed_point_classes(raw_tree, raw_bolt, xyz)
+    unk = (gt_class == CLASS_ID["bolt"]) & (ids < 0)
+    ok = (raw_class == CLASS_ID["bolt"]) & (raw_bolt >= 0)
+    if unk.any() and ok.any():
+        ids[unk] = raw_bolt[ok][cKDTree(raw_xyz[ok]).query(xyz[unk], k=1)[1]]
+    return ids
+
+
 def found_only(pred_bolt_id, gt_class, gt_bolt_id, matches: list[dict]):
     """(pred (N,), classes (N,)) for ``score.score_bolt_points`` restricted to the matched
     bolts (``score_bolts``' matches: gt_id, id): predicted bolt points of unmatched
@@ -96,7 +114,7 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
                                       cfg.bolts.roi_radius_m)}
     raw = _raw_index(raw_xyz, raw_cls)
     gt_cls = processed_point_classes(raw[0], raw[1], ctx.to_input_frame(ctx.xyz))
-    gt_bolt = processed_point_classes(raw[0], raw_bolt, ctx.to_input_frame(ctx.xyz))  # nearest raw point's bolt
+    gt_bolt = processed_bolt_ids(raw[0], raw_xyz, raw_cls, raw_bolt, ctx.to_input_frame(ctx.xyz), gt_cls)
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
