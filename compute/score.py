@@ -263,21 +263,32 @@ def processed_point_classes(raw_tree, raw_class: np.ndarray, xyz: np.ndarray) ->
     return np.asarray(raw_class, dtype=np.int32)[idx]
 
 
-def score_bolt_points(pred_bolt_id: np.ndarray, gt_class: np.ndarray) -> dict:
+def score_bolt_points(pred_bolt_id: np.ndarray, gt_class: np.ndarray, gt_mixed: np.ndarray | None = None) -> dict:
     """Point-level bolt IoU/precision/recall; points whose GT class is plate_nut are ignored.
-    pred_bolt_id, gt_class: (N,) per processed point."""
+    pred_bolt_id, gt_class: (N,) per processed point. With gt_mixed (N,) bool (the point's
+    nearest raw point is a mixed pixel: the simulator keeps the foreground's class on a
+    return placed between the object and what lies behind it, up to the background), the
+    same counts with those points ignored too are added as ``without_mixed``."""
     from compute.model import CLASS_ID
 
     keep = gt_class != CLASS_ID["plate_nut"]
     pred = (np.asarray(pred_bolt_id) >= 0) & keep
     true = (gt_class == CLASS_ID["bolt"]) & keep
     inter, union = int(np.sum(pred & true)), int(np.sum(pred | true))
-    return {
+    out = {
         "available": True, "points": int(len(gt_class)), "ignored_plate_nut": int(np.sum(~keep)),
         "predicted": int(pred.sum()), "gt": int(true.sum()), "intersection": inter,
         "iou": _ratio(inter, union), "precision": _ratio(inter, int(pred.sum())),
         "recall": _ratio(inter, int(true.sum())),
     }
+    if gt_mixed is not None:
+        m = np.asarray(gt_mixed, dtype=bool)
+        p, t = pred & ~m, true & ~m
+        i, u = int(np.sum(p & t)), int(np.sum(p | t))
+        out["without_mixed"] = {"ignored_mixed": int(np.sum(m & keep)), "predicted": int(p.sum()), "gt": int(t.sum()),
+                                "intersection": i, "iou": _ratio(i, u), "precision": _ratio(i, int(p.sum())),
+                                "recall": _ratio(i, int(t.sum()))}
+    return out
 
 
 # ---- the whole score -----------------------------------------------------------------------
@@ -332,8 +343,11 @@ def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreCon
     elif result.bolts is None:
         out["bolt_points"] = _missing("result has no bolts")
     else:
-        gt_cls = processed_point_classes(raw[0], raw[1], np.asarray(points.xyz, dtype=np.float64))
-        out["bolt_points"] = score_bolt_points(points.bolt_id, gt_cls)
+        pxyz = np.asarray(points.xyz, dtype=np.float64)
+        gt_cls = processed_point_classes(raw[0], raw[1], pxyz)
+        mixed = gt_labels.get("mixed") if isinstance(gt_labels, dict) else None
+        mixed = None if mixed is None else processed_point_classes(raw[0], np.asarray(mixed), pxyz) > 0
+        out["bolt_points"] = score_bolt_points(points.bolt_id, gt_cls, mixed)
     return out
 
 
@@ -402,6 +416,10 @@ def format_table(s: dict) -> str:
         row("IoU / precision / recall", f"{_fmt(bp['iou'], True)} / {_fmt(bp['precision'], True)} / "
             f"{_fmt(bp['recall'], True)}")
         row("predicted / GT / ignored plate+nut", f"{bp['predicted']} / {bp['gt']} / {bp['ignored_plate_nut']}")
+        wm = bp.get("without_mixed")
+        if wm:
+            row("  mixed pixels also ignored", f"{_fmt(wm['iou'], True)} / {_fmt(wm['precision'], True)} / "
+                f"{_fmt(wm['recall'], True)}  ({wm['ignored_mixed']} points)")
     return "\n".join(lines)
 
 
@@ -419,8 +437,9 @@ def _json_safe(obj):
 
 
 # ---- loading and the CLI -------------------------------------------------------------------
-def load_ground_truth(gt_dir: Path, with_points: bool = True):
-    """-> (GroundTruth, raw xyz (R, 3) or None, class ids (R,) or None)."""
+def load_ground_truth(gt_dir: Path, with_points: bool = True, with_mixed: bool = False):
+    """-> (GroundTruth, raw xyz (R, 3) or None, class ids (R,) or None); with ``with_mixed``
+    the labels as {"class_id": (R,), "mixed": (R,) or absent} instead of the class ids."""
     from compute.model import GroundTruth
     from compute.plyio import read_ply
 
@@ -441,7 +460,13 @@ def load_ground_truth(gt_dir: Path, with_points: bool = True):
     xyz = np.stack([scan["x"], scan["y"], scan["z"]], axis=1).astype(np.float64)
     if len(labels["class_id"]) != len(xyz):
         raise InputError(f"{gt_dir}: labels.ply has {len(labels['class_id'])} points, scan.ply {len(xyz)}")
-    return gt, xyz, labels["class_id"].astype(np.int32)
+    cls = labels["class_id"].astype(np.int32)
+    if with_mixed:
+        lab = {"class_id": cls}
+        if "mixed" in labels and len(labels["mixed"]) == len(xyz):
+            lab["mixed"] = np.asarray(labels["mixed"]).astype(np.int32)
+        return gt, xyz, lab
+    return gt, xyz, cls
 
 
 def load_result(out_dir: Path, with_points: bool = True):
@@ -498,7 +523,7 @@ def main(args: argparse.Namespace) -> int:
 
     cfg = ScoreConfig(**{f: getattr(args, f) for f in ScoreConfig.__dataclass_fields__})
     gt_dir, out_dir = Path(args.gt_dir), Path(args.out)
-    gt, xyz, cls = load_ground_truth(gt_dir, with_points=not args.no_points)
+    gt, xyz, cls = load_ground_truth(gt_dir, with_points=not args.no_points, with_mixed=True)
     result = load_result(out_dir, with_points=not args.no_points)
     check_same_scan(gt_dir, out_dir, xyz, result.points)
     s = score(gt, result, xyz, cls, cfg=cfg)

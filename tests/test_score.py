@@ -292,6 +292,23 @@ def test_point_level_iou_ignores_plate_and_nut(case):
     assert bp["iou"] == pytest.approx(inter / (len(bolt_idx) + 5))
 
 
+def test_bolt_points_without_mixed_pixels_leave_them_out(case):
+    """Mixed pixels (class bolt but floating off the bar) the detector leaves out: the plain
+    IoU counts them as missed, ``without_mixed`` ignores them; without a mixed flag (a plain
+    class array) there is no such section."""
+    gt, xyz, cls, bid, r = case
+    bolt_idx = np.flatnonzero(cls == CLASS_ID["bolt"])
+    mixed = np.zeros(len(xyz), np.int32)
+    mixed[bolt_idx[::4]] = 1
+    r.points.bolt_id[bolt_idx[::4]] = -1
+    bp = score(gt, r, xyz, {"class_id": cls, "mixed": mixed})["bolt_points"]
+    n = len(bolt_idx)
+    assert bp["iou"] == pytest.approx((n - len(bolt_idx[::4])) / n)
+    wm = bp["without_mixed"]
+    assert wm["iou"] == 1.0 and wm["ignored_mixed"] == len(bolt_idx[::4]) and wm["gt"] == n - len(bolt_idx[::4])
+    assert "without_mixed" not in score(gt, r, xyz, cls)["bolt_points"]
+
+
 def test_processed_points_take_the_nearest_raw_label(case):
     gt, xyz, cls, bid, _ = case
     # a 'processed' cloud: every 2nd raw point, jittered by 2 mm (voxel centroids)

@@ -115,6 +115,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     raw = _raw_index(raw_xyz, raw_cls)
     gt_cls = processed_point_classes(raw[0], raw[1], ctx.to_input_frame(ctx.xyz))
     gt_bolt = processed_bolt_ids(raw[0], raw_xyz, raw_cls, raw_bolt, ctx.to_input_frame(ctx.xyz), gt_cls)
+    mixed = (processed_point_classes(raw[0], np.asarray(labels["mixed"]), ctx.to_input_frame(ctx.xyz)) > 0
+             if "mixed" in labels else None)
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
@@ -125,8 +127,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
         s = score_bolts(gt.bolts, ctx.result.bolts, scfg, raw, _drive_length(gt))
         matches = s.pop("matches", [])
         res["bolts"] = s
-        res["bolt_points"] = score_bolt_points(ctx.bolt_id, gt_cls)
-        res["bolt_points_found"] = score_bolt_points(*found_only(ctx.bolt_id, gt_cls, gt_bolt, matches))
+        res["bolt_points"] = score_bolt_points(ctx.bolt_id, gt_cls, mixed)
+        res["bolt_points_found"] = score_bolt_points(*found_only(ctx.bolt_id, gt_cls, gt_bolt, matches), mixed)
         out[m] = res
     return out
 
