@@ -1,7 +1,8 @@
 """``make demo``: the whole product once, through the gRPC service.
 
-1. the built-in sample scan (simulated drive: paper Scan-1 fabric, small preset, seed 101)
-   is generated unless it already exists;
+1. the built-in sample scan (simulated 10 m drive: paper Scan-1 fabric, small preset at a
+   0.17 deg step so that its bolts carry enough points to be found, seed 101) is generated
+   unless it already exists;
 2. ``rocksupport serve`` starts in a subprocess (127.0.0.1, a free port);
 3. the scan is uploaded and run through the service with a progress bar from WatchJob;
 4. every artefact is fetched into the output folder (sha256 checked);
@@ -30,7 +31,8 @@ import urllib.request
 from pathlib import Path
 
 SAMPLE_SEED = 101
-SAMPLE_DIR = Path("data") / f"sim_small_s{SAMPLE_SEED}"
+SAMPLE_STEP_DEG = 0.17  # the small preset's 0.34 deg leaves a median of 8 points on a bolt bar
+SAMPLE_DIR = Path("data") / f"sample_s{SAMPLE_SEED}"
 VIEW_ENV = "DEMO_VIEW_SECONDS"
 DEFAULT_CI_VIEW_S = 5.0
 
@@ -69,9 +71,10 @@ def sample_scan(folder: Path, times: dict) -> Path:
     from compute.synthetic.config import PAPER_FABRIC, SimConfig
     from compute.synthetic.simulate import simulate, write_sim
 
-    say(f"sample scan: simulating {folder} (paper Scan-1 fabric, small preset, seed {SAMPLE_SEED}) ...")
+    say(f"sample scan: simulating {folder} (paper Scan-1 fabric, small preset at a {SAMPLE_STEP_DEG} deg "
+        f"step, seed {SAMPLE_SEED}) ...")
     t0 = time.perf_counter()
-    sim = simulate(SimConfig.small(seed=SAMPLE_SEED, fabric=PAPER_FABRIC))
+    sim = simulate(SimConfig.small(seed=SAMPLE_SEED, fabric=PAPER_FABRIC, angular_step_deg=SAMPLE_STEP_DEG))
     write_sim(folder, sim)
     times["simulate"] = time.perf_counter() - t0
     st = sim.gt.stats
