@@ -252,7 +252,7 @@ class BoltsConfig:
     # the mean-probability thresholds below decide
     verifier: bool = True
     verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
-    min_verifier_prob: float = 0.65
+    min_verifier_prob: float = 0.70  # validation 1090-1092: 46 TP / 1 FP (0.65: 48 / 4, 0.75: 45 / 0)
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On

@@ -318,6 +318,31 @@ def test_near_cells_mask_equals_the_reference_and_misses_nothing():
         assert m[within].all() and m.sum() < len(xyz)
 
 
+def test_an_roi_gets_the_same_probabilities_whatever_other_rois_there_are(scene):
+    """Each ROI draws its samples from its own generator (``infer.roi_rng``): two ROIs far
+    apart, cut and segmented alone, in either order or together, get the same probabilities
+    (with one generator for all of them, adding an ROI anywhere changed every later one's)."""
+    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model, predict_pool
+    from compute.bolts.roi import cut_rois
+
+    xyz, _, gt = scene[:3]
+    model, meta = cached_model(str(DEFAULT_WEIGHTS))
+    n, vox = int(meta.get("n_points", 512)), float(meta.get("sample_voxel_m", 0.01))
+    a, b = gt[0][0], gt[2][0]  # two collars
+    assert np.linalg.norm(a - b) > 0.4  # the ROIs do not overlap
+
+    def probs(centres, which):
+        rois = cut_rois(xyz, np.array(centres), 0.15, 0.025)
+        p = predict_pool(model, rois, n, vox)
+        return dict(zip(map(tuple, rois.pool_xyz[rois.members[which]]), p[rois.members[which]]))
+
+    alone = probs([a], 0)
+    for other in (probs([b, a], 1), probs([a, b], 0)):  # batched float sums differ in the last bits
+        assert other.keys() == alone.keys()
+        assert max(abs(other[k] - alone[k]) for k in alone) < 1e-5
+    assert max(alone.values()) > 0.5  # the bolt is there
+
+
 def test_sample_roi_is_fixed_size_and_spread_evenly():
     """The network's per-ROI sample: exactly n indices; one per occupied voxel cell before any
     second point of a cell; every point once before any repeat."""

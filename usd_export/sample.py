@@ -71,7 +71,7 @@ def sample_result(n_points: int = 2000, n_planes: int = 12, n_bolts: int = 8, se
                           trend_deg=float(trend), plunge_deg=float(plunge),
                           point_count=int(rng.integers(5, 60)), score=float(rng.uniform(0.5, 1)),
                           length_m=2.4 if bid % 2 else None,
-                          confidence=None if bid == 3 else 0.65 + 0.35 * (bid % 5) / 4))
+                          confidence=None if bid == 3 else 0.7 + 0.3 * (bid % 5) / 4))
     planes = []
     for pid in range(n_planes):
         s = sets[pid % len(sets)]

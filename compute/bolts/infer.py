@@ -23,28 +23,35 @@ def cached_model(path: str):
     return load_model(path)
 
 
+def roi_rng(seed: int, centre) -> np.random.Generator:
+    """The sampling generator of one ROI: from ``seed`` and the ROI's centre (3,) (local
+    frame, to the millimetre), so that an ROI gets the same samples, and its points the
+    same probabilities, whatever other ROIs the scan has or in what order."""
+    key = (np.round(np.asarray(centre, dtype=np.float64) * 1000.0).astype(np.int64) & 0x7FFFFFFF).tolist()
+    return np.random.default_rng([int(seed), *key])
+
+
 def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 16,
                  seed: int = 0) -> np.ndarray:
     """Bolt probability (U,) per pool point; points in no ROI get 0.
 
-    Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``); every
-    other ROI point takes the probability of its nearest sample; ROIs that overlap are
-    averaged. ``batch`` ROIs per forward pass: each ROI's output does not depend on it
+    Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``, drawn
+    with ``roi_rng``: one ROI's samples do not depend on the others); every other ROI point
+    takes the probability of its nearest sample; ROIs that overlap are averaged. ``batch`` ROIs per forward pass: each ROI's output does not depend on it
     (eval mode); 16 takes about half the time of 64 on two cores (the kNN graphs' (batch,
     N, N) distance matrices stay in cache)."""
     import torch
     from scipy.spatial import cKDTree
 
     torch.set_num_threads(2)
-    rng = np.random.default_rng(seed)
     psum = np.zeros(len(rois.pool_idx))
     pcnt = np.zeros(len(rois.pool_idx))
     todo = [r for r, mem in enumerate(rois.members) if len(mem)]
     with torch.inference_mode():
         for b in range(0, len(todo), batch):
             part = todo[b:b + batch]
-            sels = [rois.members[r][sample_roi(rois.pool_xyz[rois.members[r]], n_points, voxel_m, rng)]
-                    for r in part]
+            sels = [rois.members[r][sample_roi(rois.pool_xyz[rois.members[r]], n_points, voxel_m,
+                                               roi_rng(seed, rois.centres[r]))] for r in part]
             x = torch.from_numpy(np.stack([rois.inputs(r, sel) for r, sel in zip(part, sels)]))
             p = torch.sigmoid(model(x)).numpy()
             for r, sel, pr in zip(part, sels, p):
