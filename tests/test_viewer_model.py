@@ -286,3 +286,11 @@ def test_bolt_table_sorts_by_confidence_and_the_selection_shows_it(result):
     assert ids == [b.id for b in r.bolts[1:][::-1]] + [r.bolts[0].id]
     assert "detection confidence 0.95" in tables.selection_html(m, r.bolts[1].id)
     assert "confidence" not in tables.selection_html(m, r.bolts[0].id)
+    from viewer import colors
+    from viewer.scene import BOLT_COLOURINGS, bolt_colours
+
+    assert "confidence" in BOLT_COLOURINGS
+    col, rng = bolt_colours(m, r.bolts, "confidence")
+    grey = colors.scalar(np.array([np.nan]))[0]
+    assert rng == (0.5, 1.0) and (col[0] == grey).all() and not (col[1] == grey).all()
+    assert not (col[1] == col[-1]).all()  # 0.95 and the least sure differ in colour

@@ -17,7 +17,7 @@ from compute.errors import InputError
 from . import colors, tables
 from .design import DesignModel
 from .navigation import Minimap, Navigator
-from .scene import BOLT_COLOURINGS, POINT_COLOURINGS, SceneView
+from .scene import BOLT_COLOURINGS, BOLT_SCALARS, POINT_COLOURINGS, SceneView
 from .stereo import StereonetWorker
 
 ADD_MODES = {"surface normal": "normal", "set pole": "pole", "trend/plunge": "trend_plunge"}
@@ -147,7 +147,8 @@ class ViewerApp:
                   (colors.STATUS_COLOURS["short"], "short protrusion"), (colors.SELECTED, "selected")]
             return "<div style='font-size:0.8em'>" + "".join(
                 f"<span style='color:{colors.hex_colour(c)};-webkit-text-stroke:0.5px #555'>&#9632;</span> {t}&nbsp; " for c, t in sw) + "</div>"
-        lo, hi, unit = (0, 30, "cm") if mode == "exposed length" else (0, 40, "°")
+        (lo, hi), unit, k = BOLT_SCALARS[mode][1:]
+        lo, hi = f"{lo * k:g}", f"{hi * k:g}"
         return (f"<div style='font-size:0.8em'>{mode}<div style='height:10px;background:{colors.gradient_css()}'></div>"
                 f"<span>{lo} {unit}</span><span style='float:right'>{hi} {unit}</span></div>")
 

@@ -13,7 +13,15 @@ from .lod import lod_indices
 BAR_RADIUS_M = 0.03  # drawn radius (a real bar is 11 mm; thicker reads better on screen)
 SHORT_PROTRUSION_M = 0.05  # highlighted as "short" below this exposed length
 POINT_COLOURINGS = ("set", "class", "intensity", "height")
-BOLT_COLOURINGS = ("cone status", "exposed length", "roof deviation")
+# scalar bolt colourings: value of a bolt (nan: none, grey), colour-bar range in its unit,
+# and the legend's unit and scale
+BOLT_SCALARS = {
+    "exposed length": (lambda b: b.exposed_length_m, (0.0, 0.3), "cm", 100.0),
+    "roof deviation": (lambda b: np.nan if b.roof_deviation_deg is None else b.roof_deviation_deg, (0.0, 40.0),
+                       "°", 1.0),
+    "confidence": (lambda b: np.nan if b.confidence is None else b.confidence, (0.5, 1.0), "", 1.0),
+}
+BOLT_COLOURINGS = ("cone status", *BOLT_SCALARS)
 
 
 def bolt_colours(model: DesignModel, bolts, mode: str) -> tuple[np.ndarray, tuple | None]:
@@ -22,13 +30,10 @@ def bolt_colours(model: DesignModel, bolts, mode: str) -> tuple[np.ndarray, tupl
         out = np.array([colors.STATUS_COLOURS["inside" if b.inside_cone_set_ids else "outside"]
                         for b in bolts], dtype=np.uint8).reshape(-1, 3)
         return out, None
-    if mode == "exposed length":
-        v, rng = np.array([b.exposed_length_m for b in bolts]), (0.0, 0.3)
-    elif mode == "roof deviation":
-        v = np.array([np.nan if b.roof_deviation_deg is None else b.roof_deviation_deg for b in bolts])
-        rng = (0.0, 40.0)
-    else:
+    if mode not in BOLT_SCALARS:
         raise ValueError(f"unknown bolt colouring {mode!r}")
+    value, rng = BOLT_SCALARS[mode][:2]
+    v = np.array([value(b) for b in bolts], dtype=np.float64)
     return colors.scalar(v, *rng).reshape(-1, 3), rng
 
 
