@@ -206,6 +206,7 @@ class BoltsConfig:
     min_component_points: int = 3  # at the 0.02 m voxel grid a bar keeps ~10 points
     threshold: float = 0.5  # paper: p > 0.5
     weights: str | None = None  # None: the committed weights in compute/bolts/weights/
+    sampling_seed: int = 0  # seeds each ROI's sample draw with its centre (infer.roi_rng); others: another draw
     roof_normal_scale_m: float = 0.75  # scale of the excavation-surface normal estimate
     candidate_link_m: float = 0.05  # link radius of candidate components (processed cloud)
     roi_spacing_m: float = 0.1  # ROI centres cover each component at most this far apart
@@ -323,6 +324,7 @@ class BoltsConfig:
         _check(0 <= self.bar_min_radius_m <= 0.05, "bolts.bar_min_radius_m", self.bar_min_radius_m, "0..0.05 m")
         _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0 <= x < 1")
         _check(0 <= self.min_verifier_prob < 1, "bolts.min_verifier_prob", self.min_verifier_prob, "0 <= x < 1")
+        _check(self.sampling_seed >= 0, "bolts.sampling_seed", self.sampling_seed, ">= 0")
         _check(0 <= self.protrusion_min_bolt_score <= 1, "bolts.protrusion_min_bolt_score",
                self.protrusion_min_bolt_score, "0..1 (1: only bolts seen from a bar piece)")
 

@@ -343,6 +343,27 @@ def test_an_roi_gets_the_same_probabilities_whatever_other_rois_there_are(scene)
     assert max(alone.values()) > 0.5  # the bolt is there
 
 
+def test_sampling_seed_is_another_draw_and_evaluate_names_it(scene):
+    """``bolts.sampling_seed`` reaches the ROI generators (same seed: same probabilities;
+    another: another draw), and evaluate's ``dgcnn@K`` selects it."""
+    from compute.bolts.evaluate import method_config
+    from compute.bolts.roi import cut_rois
+    from compute.bolts.stage import segment
+    from compute.errors import InputError
+
+    xyz, _, gt = scene[:3]
+    rois = cut_rois(xyz, np.array([gt[0][0]]), 0.15, 0.025)
+    cfg = BoltsConfig(method="dgcnn")
+    p0 = segment(rois, cfg)
+    assert np.array_equal(segment(rois, cfg), p0)
+    p1 = segment(rois, method_config(cfg, "dgcnn@1"))
+    assert method_config(cfg, "dgcnn@1").sampling_seed == 1 and np.abs(p1 - p0).max() > 1e-3
+    assert method_config(cfg, "geometric").method == "geometric"
+    for bad in ("geometric@1", "dgcnn@x", "cnn"):
+        with pytest.raises(InputError, match="dgcnn@SEED"):
+            method_config(cfg, bad)
+
+
 def test_sample_roi_is_fixed_size_and_spread_evenly():
     """The network's per-ROI sample: exactly n indices; one per occupied voxel cell before any
     second point of a cell; every point once before any repeat."""

@@ -83,9 +83,23 @@ def found_only(pred_bolt_id, gt_class, gt_bolt_id, matches: list[dict]):
     return pred, cls
 
 
+def method_config(bolts_cfg, method: str):
+    """BoltsConfig for a method name: ``dgcnn``, ``geometric``, or ``dgcnn@K``, the network
+    with ``sampling_seed`` K (another random draw of every ROI's samples)."""
+    import dataclasses
+
+    from compute.errors import InputError
+
+    name, at, seed = method.partition("@")
+    if name not in ("dgcnn", "geometric") or (at and (name != "dgcnn" or not seed.isdigit())):
+        raise InputError(f"--methods: {method!r} is not dgcnn, geometric or dgcnn@SEED")
+    return dataclasses.replace(bolts_cfg, method=name, **({"sampling_seed": int(seed)} if at else {}))
+
+
 def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
-    """Pipeline up to features on GT_DIR/scan.ply once, then the bolt stage per method,
-    scored against the simulator's ground truth like ``rocksupport score``."""
+    """Pipeline up to features on GT_DIR/scan.ply once, then the bolt stage per method
+    (``method_config``), scored against the simulator's ground truth like ``rocksupport
+    score``."""
     import dataclasses
     import time
     from pathlib import Path
@@ -121,7 +135,7 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
         t0, c0 = time.perf_counter(), time.process_time()
-        bolts_stage(ctx, dataclasses.replace(cfg.bolts, method=m))
+        bolts_stage(ctx, method_config(cfg.bolts, m))
         res = {"seconds": round(time.perf_counter() - t0, 2), "cpu_seconds": round(time.process_time() - c0, 2),
                "timings": ctx.extra.get("bolts_timings_s")}
         s = score_bolts(gt.bolts, ctx.result.bolts, scfg, raw, _drive_length(gt))
@@ -160,15 +174,26 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m compute.bolts.evaluate", description=__doc__)
     p.add_argument("gt_dirs", nargs="+", help="simulator output folders (scan.ply, labels.ply, gt.json)")
-    p.add_argument("--methods", default="dgcnn,geometric")
+    p.add_argument("--methods", default="dgcnn,geometric",
+                   help="comma-separated: dgcnn, geometric, dgcnn@SEED (the network with another "
+                        "sampling seed: the spread of one random draw per ROI); default %(default)s")
     p.add_argument("--json", default=None, help="write the per-scan results and the totals to this file")
     a = p.parse_args(argv)
+    from compute.config import BoltsConfig
+    from compute.errors import InputError
+
+    methods = tuple(m.strip() for m in a.methods.split(","))
+    try:
+        for m in methods:
+            method_config(BoltsConfig(), m)
+    except InputError as e:
+        p.error(str(e))
     allres = []
     for d in a.gt_dirs:
-        r = evaluate_scan(d, tuple(a.methods.split(",")))
+        r = evaluate_scan(d, methods)
         allres.append(r)
         print(json.dumps(r, indent=1, default=str), flush=True)
-    tot = totals(allres, tuple(a.methods.split(",")))
+    tot = totals(allres, methods)
     for m, t in tot.items():
         if m == "candidates":
             print(f"all scans, candidate recall {t['recalled']}/{t['bolts']}")

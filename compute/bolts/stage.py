@@ -77,7 +77,8 @@ def segment(rois: RoiSet, cfg) -> np.ndarray:
     from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model, predict_pool
 
     model, meta = cached_model(str(cfg.weights or DEFAULT_WEIGHTS))
-    return predict_pool(model, rois, int(meta.get("n_points", 512)), float(meta.get("sample_voxel_m", 0.01)))
+    return predict_pool(model, rois, int(meta.get("n_points", 512)), float(meta.get("sample_voxel_m", 0.01)),
+                        seed=cfg.sampling_seed)
 
 
 def _valid(g: BoltGeom, cfg) -> bool:
