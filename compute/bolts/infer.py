@@ -37,9 +37,10 @@ def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int 
 
     Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``, drawn
     with ``roi_rng``: one ROI's samples do not depend on the others); every other ROI point
-    takes the probability of its nearest sample; ROIs that overlap are averaged. ``batch`` ROIs per forward pass: each ROI's output does not depend on it
-    (eval mode); 16 takes about half the time of 64 on two cores (the kNN graphs' (batch,
-    N, N) distance matrices stay in cache)."""
+    takes the probability of its nearest sample; ROIs that overlap are averaged. ``batch``
+    ROIs per forward pass: each ROI's output does not depend on it (eval mode); 16 takes
+    about half the time of 64 on two cores (the kNN graphs' (batch, N, N) distance
+    matrices stay in cache)."""
     import torch
     from scipy.spatial import cKDTree
 
