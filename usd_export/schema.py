@@ -132,7 +132,7 @@ BOLT_FIELDS = [
     Field("trend_deg", "trendDeg", "double", "trend of the downward bar direction (degrees from north)"),
     Field("plunge_deg", "plungeDeg", "double", "plunge of the downward bar direction (degrees)"),
     Field("point_count", "pointCount", "int", "detected bar points (count)"),
-    Field("score", "score", "double", "detection confidence (0-1)"),
+    Field("score", "score", "double", "mean bolt probability of the bar points (0-1)"),
     Field("confidence", "confidence", "double", "verifier's bolt probability (0-1); absent: no verifier decided",
           True),
     Field("length_m", "lengthM", "double", "total bar length if known (m)", True),

@@ -46,12 +46,10 @@ def config_from_args(args):
 
 def main(args) -> int:
     import time
-
-    from compute.synthetic.simulate import simulate, write_sim
-
     from pathlib import Path
 
     from compute.errors import InputError
+    from compute.synthetic.simulate import simulate, write_sim
 
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"output folder {args.out}: exists and is not a folder")
