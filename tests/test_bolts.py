@@ -1113,3 +1113,20 @@ def test_features_have_one_row_per_bolt_even_with_none():
     det = detect(cent, curv, xyz, BoltsConfig(), linearity=lin)
     assert det.bolts == [] and det.features.shape == (0, len(FEATURES))
     assert detect(cent, curv, xyz, BoltsConfig(method="geometric"), linearity=lin).features is None
+
+
+def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
+    """A bolt-free 10 m drive scanned at 0.17 deg (the demo sample's density), with its
+    cables, hangers, eye bolts, pipes, mesh and duct: the default pipeline reports no bolt
+    and says so (the acceptance's zero-bolt scan, on a realistic drive)."""
+    from compute.pipeline import default_config, run_pipeline
+    from compute.synthetic.config import SimConfig
+    from compute.synthetic.simulate import simulate, write_sim
+
+    sim = simulate(SimConfig.small(seed=102, angular_step_deg=0.17, bolts=False))
+    assert not sim.gt.bolts and len(sim.gt.distractors) >= 10
+    write_sim(tmp_path / "d", sim)
+    cfg = default_config()
+    cfg.assessment.enabled = False
+    r, _ = run_pipeline(tmp_path / "d" / "scan.ply", None, cfg, stop_after="bolts")
+    assert r.bolts == [] and "bolts: no rock bolts found" in r.messages
