@@ -255,12 +255,12 @@ def score_bolts(gt_bolts, bolts, cfg: ScoreConfig, raw=None, drive_length_m: flo
     return out
 
 
-def processed_point_classes(raw_tree, raw_class: np.ndarray, xyz: np.ndarray) -> np.ndarray:
-    """GT class of each processed point = class of its nearest raw scan point. -> (N,) int."""
+def nearest_raw(raw_tree, xyz: np.ndarray) -> np.ndarray:
+    """Index (N,) of each processed point's nearest raw scan point (``raw_tree`` over them):
+    one query serves every per-point label taken from the raw scan."""
     if len(xyz) == 0:
-        return np.zeros(0, dtype=np.int32)
-    _, idx = raw_tree.query(xyz, k=1, workers=-1)
-    return np.asarray(raw_class, dtype=np.int32)[idx]
+        return np.zeros(0, dtype=np.int64)
+    return raw_tree.query(xyz, k=1, workers=-1)[1]
 
 
 def score_bolt_points(pred_bolt_id: np.ndarray, gt_class: np.ndarray, gt_mixed: np.ndarray | None = None) -> dict:
@@ -271,23 +271,20 @@ def score_bolt_points(pred_bolt_id: np.ndarray, gt_class: np.ndarray, gt_mixed: 
     same counts with those points ignored too are added as ``without_mixed``."""
     from compute.model import CLASS_ID
 
+    def overlap(pred, true):  # counts and ratios of predicted vs GT bolt points, (N,) bool each
+        inter = int(np.sum(pred & true))
+        return {"predicted": int(pred.sum()), "gt": int(true.sum()), "intersection": inter,
+                "iou": _ratio(inter, int(np.sum(pred | true))), "precision": _ratio(inter, int(pred.sum())),
+                "recall": _ratio(inter, int(true.sum()))}
+
     keep = gt_class != CLASS_ID["plate_nut"]
     pred = (np.asarray(pred_bolt_id) >= 0) & keep
     true = (gt_class == CLASS_ID["bolt"]) & keep
-    inter, union = int(np.sum(pred & true)), int(np.sum(pred | true))
-    out = {
-        "available": True, "points": int(len(gt_class)), "ignored_plate_nut": int(np.sum(~keep)),
-        "predicted": int(pred.sum()), "gt": int(true.sum()), "intersection": inter,
-        "iou": _ratio(inter, union), "precision": _ratio(inter, int(pred.sum())),
-        "recall": _ratio(inter, int(true.sum())),
-    }
+    out = {"available": True, "points": int(len(gt_class)), "ignored_plate_nut": int(np.sum(~keep)),
+           **overlap(pred, true)}
     if gt_mixed is not None:
         m = np.asarray(gt_mixed, dtype=bool)
-        p, t = pred & ~m, true & ~m
-        i, u = int(np.sum(p & t)), int(np.sum(p | t))
-        out["without_mixed"] = {"ignored_mixed": int(np.sum(m & keep)), "predicted": int(p.sum()), "gt": int(t.sum()),
-                                "intersection": i, "iou": _ratio(i, u), "precision": _ratio(i, int(p.sum())),
-                                "recall": _ratio(i, int(t.sum()))}
+        out["without_mixed"] = {"ignored_mixed": int(np.sum(m & keep)), **overlap(pred & ~m, true & ~m)}
     return out
 
 
@@ -320,16 +317,18 @@ def _raw_index(gt_points, gt_labels):
     return cKDTree(xyz, balanced_tree=False, compact_nodes=False), cls
 
 
-def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreConfig | None = None) -> dict:
+def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreConfig | None = None,
+          raw=None) -> dict:
     """Score ``result`` (compute.model.Result) against ``gt`` (compute.model.GroundTruth).
 
     gt_points: (R, 3) float64 raw scan xyz; gt_labels: (R,) class ids or a dict with
-    ``class_id``; points: compute.model.PointCloud (default ``result.points``). Sections
-    whose inputs are absent come back as {"available": false, "reason": ...}.
+    ``class_id`` (and optionally ``mixed``); points: compute.model.PointCloud (default
+    ``result.points``); raw: ``_raw_index(gt_points, gt_labels)`` when the caller has built
+    it already. Sections whose inputs are absent come back as {"available": false, "reason": ...}.
     """
     cfg = (cfg or ScoreConfig()).validate()
     points = points if points is not None else getattr(result, "points", None)
-    raw = _raw_index(gt_points, gt_labels)
+    raw = raw if raw is not None else _raw_index(gt_points, gt_labels)
     out: dict[str, Any] = {"schema": "rocksupport.score/1", "config": asdict(cfg), "gt_seed": gt.seed}
     out["sets"] = score_sets(gt.sets, result.sets, cfg) if result.sets is not None else _missing("result has no sets")
     out["planes"] = (score_planes(gt.faces, result.planes, cfg) if result.planes is not None
@@ -343,11 +342,10 @@ def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreCon
     elif result.bolts is None:
         out["bolt_points"] = _missing("result has no bolts")
     else:
-        pxyz = np.asarray(points.xyz, dtype=np.float64)
-        gt_cls = processed_point_classes(raw[0], raw[1], pxyz)
+        idx = nearest_raw(raw[0], np.asarray(points.xyz, dtype=np.float64))
         mixed = gt_labels.get("mixed") if isinstance(gt_labels, dict) else None
-        mixed = None if mixed is None else processed_point_classes(raw[0], np.asarray(mixed), pxyz) > 0
-        out["bolt_points"] = score_bolt_points(points.bolt_id, gt_cls, mixed)
+        out["bolt_points"] = score_bolt_points(points.bolt_id, raw[1][idx],
+                                               None if mixed is None else np.asarray(mixed)[idx] > 0)
     return out
 
 
@@ -495,27 +493,21 @@ def configure(p: argparse.ArgumentParser) -> None:
                        metavar="X", help="default %(default)s")
 
 
-def check_same_scan(gt_dir, out_dir, gt_points: np.ndarray, points, max_median_m: float = 0.1,
-                    sample: int = 2000) -> None:
+def check_same_scan(gt_dir, out_dir, raw_tree, points, max_median_m: float = 0.1, sample: int = 2000) -> None:
     """InputError unless the result's processed points (``PointCloud``, input frame) lie on
-    the ground truth's raw scan gt_points (R, 3): the median distance from up to ``sample`` of
-    them to their nearest raw point must be at most ``max_median_m`` (voxel centroids of the
-    same scan: ~0.01 m). Scoring another scan's result would give a silent, meaningless score."""
-    from scipy.spatial import cKDTree
-
-    if points is None or gt_points is None or len(points.xyz) == 0 or len(gt_points) == 0:
+    the ground truth's raw scan (``raw_tree``, the KD-tree ``score`` uses): the median
+    distance from up to ``sample`` of them to their nearest raw point must be at most
+    ``max_median_m`` (voxel centroids of the same scan: ~0.01 m). Scoring another scan's
+    result would give a silent, meaningless score."""
+    if points is None or raw_tree is None or len(points.xyz) == 0:
         return
     xyz = np.asarray(points.xyz, dtype=np.float64)
     q = xyz[np.random.default_rng(0).choice(len(xyz), min(sample, len(xyz)), replace=False)]
-    lo, hi = q.min(0) - 1.0, q.max(0) + 1.0  # a tree over the raw points near them only
-    near = np.asarray(gt_points)[np.all((gt_points >= lo) & (gt_points <= hi), axis=1)]
-    d = cKDTree(near).query(q, k=1)[0] if len(near) else np.full(len(q), np.inf)
-    med = float(np.median(d))
+    med = float(np.median(raw_tree.query(q, k=1, workers=-1)[0]))
     if not med <= max_median_m:
-        how = (f"median distance {med:.3g} m to the nearest ground-truth point, at most {max_median_m} m expected"
-               if np.isfinite(med) else "most lie over 1 m from every ground-truth point")
-        raise InputError(f"{out_dir}: its points do not lie on the scan of {gt_dir} ({how}): "
-                         "the result was computed from another scan")
+        raise InputError(f"{out_dir}: its points do not lie on the scan of {gt_dir} (median distance {med:.3g} m "
+                         f"to the nearest ground-truth point, at most {max_median_m} m expected): the result was "
+                         "computed from another scan")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -525,8 +517,9 @@ def main(args: argparse.Namespace) -> int:
     gt_dir, out_dir = Path(args.gt_dir), Path(args.out)
     gt, xyz, cls = load_ground_truth(gt_dir, with_points=not args.no_points, with_mixed=True)
     result = load_result(out_dir, with_points=not args.no_points)
-    check_same_scan(gt_dir, out_dir, xyz, result.points)
-    s = score(gt, result, xyz, cls, cfg=cfg)
+    raw = _raw_index(xyz, cls)  # one KD-tree over the raw scan for the check and the score
+    check_same_scan(gt_dir, out_dir, None if raw is None else raw[0], result.points)
+    s = score(gt, result, xyz, cls, cfg=cfg, raw=raw)
     s["gt_dir"], s["result_dir"] = str(gt_dir), str(out_dir)
     target = Path(args.json) if args.json else out_dir / "score.json"
     atomic_write_text(target, json.dumps(_json_safe(s), indent=1))

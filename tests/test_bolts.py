@@ -1085,7 +1085,7 @@ def test_processed_bolt_ids_give_mixed_pixels_the_nearest_bar_id():
     cls = np.array([B, B, B, B, R])
     bid = np.array([7, -1, 9, -1, -1])  # points 1 and 3: mixed pixels
     q = raw + [0.001, 0, 0]
-    ids = processed_bolt_ids(cKDTree(raw), raw, cls, bid, q, cls)
+    ids = processed_bolt_ids(cKDTree(raw).query(q)[1], raw, cls, bid, q)
     assert ids.tolist() == [7, 7, 9, 9, -1]
 
 

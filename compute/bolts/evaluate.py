@@ -50,18 +50,18 @@ def roi_recall(gt_bolts, raw_xyz_local, raw_class, raw_bolt, centres, radius: fl
             "bar_point_coverage": float(inside.mean()) if len(bar) else None, "missed_gt_ids": missed}
 
 
-def processed_bolt_ids(raw_tree, raw_xyz, raw_class, raw_bolt, xyz, gt_class):
-    """GT bolt id (N,) of each processed point xyz (N, 3): its nearest raw point's; a bar
-    point whose nearest raw point has no id (the simulator's mixed pixels keep the class,
-    not the id) takes that of the nearest raw bar point with one. -1: no bolt."""
+def processed_bolt_ids(nearest, raw_xyz, raw_class, raw_bolt, xyz):
+    """GT bolt id (N,) of each processed point xyz (N, 3): that of its nearest raw point
+    (``nearest`` (N,), ``score.nearest_raw``); a bar point whose nearest raw point has no
+    id (the simulator's mixed pixels keep the class, not the id) takes that of the nearest
+    raw bar point with one. -1: no bolt."""
     import numpy as np
     from scipy.spatial import cKDTree
 
     from compute.model import CLASS_ID
-    from compute.score import processed_point_classes
 
-    ids = processed_point_classes(raw_tree, raw_bolt, xyz)
-    unk = (gt_class == CLASS_ID["bolt"]) & (ids < 0)
+    ids = np.asarray(raw_bolt)[nearest]
+    unk = (np.asarray(raw_class)[nearest] == CLASS_ID["bolt"]) & (ids < 0)
     ok = (raw_class == CLASS_ID["bolt"]) & (raw_bolt >= 0)
     if unk.any() and ok.any():
         ids[unk] = raw_bolt[ok][cKDTree(raw_xyz[ok]).query(xyz[unk], k=1)[1]]
@@ -110,8 +110,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     from compute.bolts.stage import bolts_stage, candidates_and_rois
     from compute.config import PipelineConfig
     from compute.plyio import read_ply
-    from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth,
-                               processed_point_classes, score_bolt_points, score_bolts)
+    from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth, nearest_raw,
+                               score_bolt_points, score_bolts)
 
     gt_dir = Path(gt_dir)
     cfg = config or PipelineConfig()
@@ -127,10 +127,11 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
                          **roi_recall(gt.bolts, raw_xyz - ctx.offset, raw_cls, raw_bolt, rois.centres,
                                       cfg.bolts.roi_radius_m)}
     raw = _raw_index(raw_xyz, raw_cls)
-    gt_cls = processed_point_classes(raw[0], raw[1], ctx.to_input_frame(ctx.xyz))
-    gt_bolt = processed_bolt_ids(raw[0], raw_xyz, raw_cls, raw_bolt, ctx.to_input_frame(ctx.xyz), gt_cls)
-    mixed = (processed_point_classes(raw[0], np.asarray(labels["mixed"]), ctx.to_input_frame(ctx.xyz)) > 0
-             if "mixed" in labels else None)
+    pxyz = ctx.to_input_frame(ctx.xyz)
+    idx = nearest_raw(raw[0], pxyz)  # one query for every per-point label below
+    gt_cls = raw[1][idx]
+    gt_bolt = processed_bolt_ids(idx, raw_xyz, raw_cls, raw_bolt, pxyz)
+    mixed = np.asarray(labels["mixed"])[idx] > 0 if "mixed" in labels else None
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []
