@@ -29,10 +29,10 @@ deciding which detections are bolts; one of its features is whether a detection 
 only in these ROIs, where the network meets more rock steps and knobs. Validation drives
 1090-1092 with both (when introduced): 47 TP / 1 FP against 44 / 6 for the bar pieces and
 the 0.85 score threshold; held out (s201-s203, 1050) 197 / 9 against 179 / 6 (model card,
-which has the current figures). With the
-verifier off, a detection none of whose points lies in a bar-piece ROI must reach
-``protrusion_min_bolt_score`` (0.88) instead of ``min_bolt_score`` (0.85). Retrained on
-these ROIs (``train-bolts --protrusion``) the network did no better on validation.
+which has the current figures). With the verifier off, a detection none of whose points
+lies in a bar-piece ROI must reach ``protrusion_min_bolt_score`` (0.88) instead of
+``min_bolt_score`` (0.85). Retrained on these ROIs (``train-bolts --protrusion``) the
+network did no better on validation.
 """
 from __future__ import annotations
 
