@@ -31,22 +31,34 @@ def available(target: str) -> bool:
         return False
 
 
-def build_config(args):
+def read_config(path: str | None):
+    """PipelineConfig from an options JSON file {stage: {option: value}} (None: the
+    defaults); an InputError names an unreadable file, a non-object or a bad option.
+    Shared by ``rocksupport run --config`` and the bolt tools (evaluate, verify)."""
     import json
     from pathlib import Path
 
     from compute.errors import InputError
-    from compute.pipeline import STAGES, config_from_dict
+    from compute.pipeline import config_from_dict
 
     opts = {}
-    if args.config:
+    if path:
         try:
-            opts = json.loads(Path(args.config).read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise InputError(f"--config {args.config}: cannot read options ({e})") from None
+            opts = json.loads(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(f"--config {path}: cannot read options ({e})") from None
         if not isinstance(opts, dict):
-            raise InputError(f"--config {args.config}: expected a JSON object {{stage: {{option: value}}}}")
-    cfg = config_from_dict(opts)
+            raise InputError(f"--config {path}: expected a JSON object {{stage: {{option: value}}}}")
+    try:
+        return config_from_dict(opts)
+    except InputError as e:
+        raise InputError(f"--config {path}: {e}") from None
+
+
+def build_config(args):
+    from compute.pipeline import STAGES
+
+    cfg = read_config(args.config)
     notes = []
     if args.no_bolts:
         cfg.bolts.enabled = cfg.assessment.enabled = False

@@ -1130,3 +1130,58 @@ def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
     cfg.assessment.enabled = False
     r, _ = run_pipeline(tmp_path / "d" / "scan.ply", None, cfg, stop_after="bolts")
     assert r.bolts == [] and "bolts: no rock bolts found" in r.messages
+
+
+def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
+    """A weights file that torch cannot read, a missing verifier or a malformed seed list
+    is a one-line error from the bolt tools (evaluate, verify, train-bolts' seed parser),
+    given before any scan is prepared; none is a traceback."""
+    import json
+
+    from compute.bolts import evaluate, verify
+    from compute.bolts.infer import cached_model
+    from compute.bolts.stage import check_models
+    from compute.bolts.train import _seeds
+    from compute.errors import InputError
+
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a torch file")
+    with pytest.raises(InputError, match=f"bolts.weights: {junk} is not a weights file"):
+        cached_model(str(junk))
+    with pytest.raises(InputError, match="bolts.verifier_weights: no verifier file at /nowhere.json"):
+        check_models(BoltsConfig(verifier_weights="/nowhere.json"))
+    check_models(BoltsConfig(method="geometric", weights=str(junk)))  # the baseline needs no network
+    opts = tmp_path / "o.json"
+    opts.write_text(json.dumps({"bolts": {"weights": str(junk)}}))
+    for main, argv in ((evaluate.main, ["--config", str(opts), str(tmp_path / "no_scan_needed")]),
+                       (verify.main, ["--config", str(opts)]), (verify.main, ["--seeds", "5"]),
+                       (verify.main, ["--seeds", "1000-x"])):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and "error: " in err and "Traceback" not in err
+    assert _seeds("1000-1002, 1050") == [1000, 1001, 1002, 1050]
+    for bad in ("x", "1005-1000", "1000-", ""):
+        with pytest.raises(InputError, match="seeds"):
+            _seeds(bad)
+
+
+def test_evaluate_runs_the_configuration_it_is_given(tmp_path, monkeypatch):
+    """``evaluate --config`` (as ``rocksupport run --config``) reaches the evaluation of
+    every scan: another segmenter or verifier can be scored with the shipped tool."""
+    import json
+
+    from compute.bolts import evaluate
+
+    opts = tmp_path / "o.json"
+    opts.write_text(json.dumps({"bolts": {"min_verifier_prob": 0.8, "roi_radius_m": 0.2}}))
+    seen = []
+
+    def fake_scan(d, methods, config):  # records what main passes; the scan itself is tested elsewhere
+        seen.append((d, methods, config))
+        return {"candidates": {"recalled": 0, "bolts": 0}}
+
+    monkeypatch.setattr(evaluate, "evaluate_scan", fake_scan)
+    assert evaluate.main(["--config", str(opts), "--methods", "dgcnn", "a", "b"]) == 0
+    assert [s[0] for s in seen] == ["a", "b"] and all(s[1] == ("dgcnn",) for s in seen)
+    assert all(s[2].bolts.min_verifier_prob == 0.8 and s[2].bolts.roi_radius_m == 0.2 for s in seen)

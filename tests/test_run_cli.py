@@ -157,3 +157,24 @@ def test_slow_imports_are_prefetched_only_for_enabled_stages():
     assert all(m in sys.modules for m in PREFETCH.values())
     cfg.joint_sets.enabled = False
     assert _prefetch_imports(cfg) is None
+
+
+def test_read_config_names_the_file_and_the_problem(tmp_path):
+    """One reader of options files serves `run --config` and the bolt tools."""
+    from compute.config import PipelineConfig
+    from compute.errors import InputError
+    from compute.pipeline_cli import read_config
+
+    assert read_config(None) == PipelineConfig()
+    ok = tmp_path / "ok.json"
+    ok.write_text(json.dumps({"bolts": {"min_verifier_prob": 0.9}}))
+    assert read_config(str(ok)).bolts.min_verifier_prob == 0.9
+    for text, match in (("[1, 2]", "expected a JSON object"), ("{", "cannot read options"),
+                        ('{"bolts": {"nope": 1}}', "unknown option bolts.nope"), (b"\xff\xfe{", "cannot read options")):
+        f = tmp_path / "bad.json"
+        f.write_bytes(text if isinstance(text, bytes) else text.encode())
+        with pytest.raises(InputError, match=match) as e:
+            read_config(str(f))
+        assert str(f) in str(e.value)
+    with pytest.raises(InputError, match="cannot read options"):
+        read_config(str(tmp_path / "missing.json"))

@@ -179,19 +179,25 @@ def main(argv=None) -> int:
                    help="comma-separated: dgcnn, geometric, dgcnn@SEED (the network with another "
                         "sampling seed: the spread of one random draw per ROI); default %(default)s")
     p.add_argument("--json", default=None, help="write the per-scan results and the totals to this file")
+    p.add_argument("--config", default=None,
+                   help="options JSON {stage: {option: value}} as for `rocksupport run`, e.g. {\"bolts\": "
+                        "{\"weights\": \"new.pt\", \"verifier_weights\": \"new.json\"}} to evaluate "
+                        "another segmenter and its verifier")
     a = p.parse_args(argv)
-    from compute.config import BoltsConfig
+    from compute.bolts.stage import check_models
     from compute.errors import InputError
+    from compute.pipeline_cli import read_config
 
     methods = tuple(m.strip() for m in a.methods.split(","))
     try:
+        cfg = read_config(a.config)
         for m in methods:
-            method_config(BoltsConfig(), m)
+            check_models(method_config(cfg.bolts, m))
     except InputError as e:
         p.error(str(e))
     allres = []
     for d in a.gt_dirs:
-        r = evaluate_scan(d, methods)
+        r = evaluate_scan(d, methods, cfg)
         allres.append(r)
         print(json.dumps(r, indent=1, default=str), flush=True)
     tot = totals(allres, methods)

@@ -20,7 +20,12 @@ def cached_model(path: str):
 
     if not Path(path).is_file():
         raise InputError(f"bolts.weights: no weights file at {path} (train with `rocksupport train-bolts`)")
-    return load_model(path)
+    try:
+        return load_model(path)
+    except Exception as e:  # torch raises many kinds (pickle, zip, key, size mismatch) for a bad file
+        why = f"{type(e).__name__}: {str(e).strip().splitlines()[0][:120]}" if str(e).strip() else type(e).__name__
+        raise InputError(f"bolts.weights: {path} is not a weights file of `rocksupport train-bolts` "
+                         f"({why})") from None
 
 
 def roi_rng(seed: int, centre) -> np.random.Generator:

@@ -66,6 +66,17 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
     return idx, rois
 
 
+def check_models(cfg) -> None:
+    """Load the segmenter and (when on) the verifier that ``cfg`` names, so that a missing
+    or unusable file is an InputError before a tool prepares its scans, not after."""
+    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model
+
+    if cfg.method == "dgcnn":
+        cached_model(str(cfg.weights or DEFAULT_WEIGHTS))
+        if cfg.verifier:
+            load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER))
+
+
 def segment(rois: RoiSet, cfg) -> np.ndarray:
     """Bolt probability (U,) per ROI pool point with the configured method."""
     if len(rois.pool_idx) == 0:

@@ -15,15 +15,24 @@ DOCS = Path(__file__).resolve().parents[2] / "docs" / "models"
 
 
 def _seeds(text: str) -> list[int]:
-    """'1000-1039,1050' -> [1000, ..., 1039, 1050]."""
+    """'1000-1039,1050' -> [1000, ..., 1039, 1050]; an InputError names a malformed part."""
+    from compute.errors import InputError
+
     out = []
     for part in text.split(","):
         part = part.strip()
-        if "-" in part:
-            a, b = part.split("-")
-            out += list(range(int(a), int(b) + 1))
-        elif part:
-            out.append(int(part))
+        try:
+            if "-" in part:
+                a, b = part.split("-")
+                if int(b) < int(a):
+                    raise ValueError
+                out += list(range(int(a), int(b) + 1))
+            elif part:
+                out.append(int(part))
+        except ValueError:
+            raise InputError(f"seeds {text!r}: {part!r} is not a seed or a range A-B with A <= B") from None
+    if not out:
+        raise InputError(f"seeds {text!r}: no seed given")
     return out
 
 

@@ -149,10 +149,13 @@ def main(argv=None) -> int:
     import time
 
     from compute.atomic import atomic_write_text
+    import dataclasses
+
     from compute.bolts.evaluate import is_eval_seed
+    from compute.bolts.stage import check_models
     from compute.bolts.train import _seeds
-    from compute.config import BoltsConfig
     from compute.errors import InputError
+    from compute.pipeline_cli import read_config
 
     p = argparse.ArgumentParser(prog="python -m compute.bolts.verify", description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", default="1000-1039", help="training simulator seeds (never evaluation seeds)")
@@ -160,11 +163,19 @@ def main(argv=None) -> int:
     p.add_argument("--cache", default=str(Path.home() / ".cache" / "rocksupport" / "bolt_rois"),
                    help="prepared-scan cache shared with train-bolts")
     p.add_argument("--C", type=float, default=1.0, help="inverse L2 regularisation strength")
+    p.add_argument("--config", default=None,
+                   help="options JSON {stage: {option: value}} as for `rocksupport run`; its bolts options "
+                        "(e.g. {\"bolts\": {\"weights\": \"new.pt\"}}: a verifier for another segmenter) "
+                        "decide the detections fitted")
     a = p.parse_args(argv)
-    seeds = _seeds(a.seeds)
-    if any(is_eval_seed(s) for s in seeds):
-        raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
-    bcfg = BoltsConfig()
+    try:
+        seeds = _seeds(a.seeds)
+        if any(is_eval_seed(s) for s in seeds):
+            raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
+        bcfg = dataclasses.replace(read_config(a.config).bolts, verifier=False)
+        check_models(bcfg)
+    except InputError as e:
+        p.error(str(e))
     t0 = time.perf_counter()
     Xs, ys = [], []
     for s in seeds:
