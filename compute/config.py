@@ -207,6 +207,11 @@ class BoltsConfig:
     threshold: float = 0.5  # paper: p > 0.5
     weights: str | None = None  # None: the committed weights in compute/bolts/weights/
     sampling_seed: int = 0  # seeds each ROI's sample draw with its centre (infer.roi_rng); others: another draw
+    # further sample draws of each ROI whose first draw looks bar-like, its points taking the mean
+    # (infer.predict_pool); validation 1090-1098 at 0.5: 2 or 3 draws give +3-5 TP at 8-9 FP but
+    # no more TP at 5 FP (min_verifier_prob 0.75: 123 / 5 against 124 / 5 with one draw), so off
+    inference_draws: int = 1  # draws per bar-like ROI in all (1: one draw per ROI)
+    redraw_min_prob: float = 0.5  # ... bar-like: some point's first-draw probability at least this
     roof_normal_scale_m: float = 0.75  # scale of the excavation-surface normal estimate
     candidate_link_m: float = 0.05  # link radius of candidate components (processed cloud)
     roi_spacing_m: float = 0.1  # ROI centres cover each component at most this far apart
@@ -325,6 +330,8 @@ class BoltsConfig:
         _check(0 <= self.min_bolt_score < 1, "bolts.min_bolt_score", self.min_bolt_score, "0 <= x < 1")
         _check(0 <= self.min_verifier_prob < 1, "bolts.min_verifier_prob", self.min_verifier_prob, "0 <= x < 1")
         _check(self.sampling_seed >= 0, "bolts.sampling_seed", self.sampling_seed, ">= 0")
+        _check(1 <= self.inference_draws <= 16, "bolts.inference_draws", self.inference_draws, "1..16")
+        _check(0 <= self.redraw_min_prob <= 1, "bolts.redraw_min_prob", self.redraw_min_prob, "0..1")
         _check(0 <= self.protrusion_min_bolt_score <= 1, "bolts.protrusion_min_bolt_score",
                self.protrusion_min_bolt_score, "0..1 (1: only bolts seen from a bar piece)")
 

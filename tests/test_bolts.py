@@ -343,6 +343,40 @@ def test_an_roi_gets_the_same_probabilities_whatever_other_rois_there_are(scene)
     assert max(alone.values()) > 0.5  # the bolt is there
 
 
+def test_further_draws_go_only_to_bar_like_rois_and_match_the_plain_version(scene):
+    """``inference_draws``: an ROI whose first draw has a point at ``redraw_min_prob`` is
+    drawn again and its points take the mean of the draws; an ROI with nothing bar-like
+    keeps its first draw. With the test at 0 every ROI is redrawn and the fast path equals
+    ``predict_pool_reference``; with one draw, or a test no ROI passes, nothing changes."""
+    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model, predict_pool, predict_pool_reference
+    from compute.bolts.roi import cut_rois
+    from compute.bolts.stage import segment
+    from compute.errors import InputError
+
+    xyz, _, gt = scene[:3]
+    model, meta = cached_model(str(DEFAULT_WEIGHTS))
+    n, vox = int(meta.get("n_points", 512)), float(meta.get("sample_voxel_m", 0.01))
+    collars = np.array([g[0] for g in gt])
+    spots = xyz[::997]
+    bare = spots[np.linalg.norm(spots[:, None] - collars[None], axis=2).min(axis=1) > 0.5][0]  # rock only
+    rois = cut_rois(xyz, np.array([gt[0][0], bare]), 0.15, 0.025)
+    one = predict_pool(model, rois, n, vox)
+    bolt, rock = rois.members[0], rois.members[1]
+    assert one[bolt].max() > 0.5 and one[rock].max() < 0.2
+    three = predict_pool(model, rois, n, vox, draws=3, redraw_min_prob=0.2)
+    assert np.abs(three[bolt] - one[bolt]).max() > 1e-3  # drawn again: another mean
+    assert np.array_equal(three[rock], one[rock])  # not bar-like: its one draw
+    assert np.array_equal(predict_pool(model, rois, n, vox, draws=3, redraw_min_prob=1.01), one)
+    assert np.allclose(predict_pool(model, rois, n, vox, draws=3, redraw_min_prob=0.0),
+                       predict_pool_reference(model, rois, n, vox, draws=3), atol=1e-6)
+    assert np.array_equal(predict_pool_reference(model, rois, n, vox), one)
+    assert np.array_equal(segment(rois, BoltsConfig(method="dgcnn", inference_draws=3, redraw_min_prob=0.2)),
+                          three)
+    for bad in ({"inference_draws": 0}, {"redraw_min_prob": 1.5}):
+        with pytest.raises(InputError):
+            BoltsConfig(**bad).validate()
+
+
 def test_sampling_seed_is_another_draw_and_evaluate_names_it(scene):
     """``bolts.sampling_seed`` reaches the ROI generators (same seed: same probabilities;
     another: another draw), and evaluate's ``dgcnn@K`` selects it."""

@@ -28,41 +28,75 @@ def cached_model(path: str):
                          f"({why})") from None
 
 
-def roi_rng(seed: int, centre) -> np.random.Generator:
+def roi_rng(seed: int, centre, draw: int = 0) -> np.random.Generator:
     """The sampling generator of one ROI: from ``seed`` and the ROI's centre (3,) (local
     frame, to the millimetre), so that an ROI gets the same samples, and its points the
-    same probabilities, whatever other ROIs the scan has or in what order."""
+    same probabilities, whatever other ROIs the scan has or in what order. ``draw`` > 0:
+    the ROI's further, independent draws (``predict_pool``'s ``draws``)."""
     key = (np.round(np.asarray(centre, dtype=np.float64) * 1000.0).astype(np.int64) & 0x7FFFFFFF).tolist()
-    return np.random.default_rng([int(seed), *key])
+    return np.random.default_rng([int(seed), *key] + ([int(draw)] if draw else []))
 
 
 def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 16,
-                 seed: int = 0) -> np.ndarray:
+                 seed: int = 0, draws: int = 1, redraw_min_prob: float = 0.5) -> np.ndarray:
     """Bolt probability (U,) per pool point; points in no ROI get 0.
 
     Per ROI the network sees ``n_points`` evenly spread samples (``sample_roi``, drawn
     with ``roi_rng``: one ROI's samples do not depend on the others); every other ROI point
-    takes the probability of its nearest sample; ROIs that overlap are averaged. ``batch``
-    ROIs per forward pass: each ROI's output does not depend on it (eval mode); 16 takes
-    about half the time of 64 on two cores (the kNN graphs' (batch, N, N) distance
-    matrices stay in cache)."""
+    takes the probability of its nearest sample; ROIs that overlap are averaged. With
+    ``draws`` > 1, an ROI whose first draw gives some point ``redraw_min_prob`` or more is
+    sampled ``draws`` times in all and its points take the mean over the draws (one draw
+    moves a sparse bar's probabilities by up to ~0.3); ROIs with nothing bar-like, most of
+    them, keep their one draw (``predict_pool_reference`` draws every ROI). ``batch`` ROIs
+    per forward pass: each ROI's output does not depend on it (eval mode); 16 takes about
+    half the time of 64 on two cores (the kNN graphs' (batch, N, N) distance matrices stay
+    in cache)."""
+    todo = [r for r, mem in enumerate(rois.members) if len(mem)]
+    acc = _roi_probs(model, rois, todo, n_points, voxel_m, batch, seed, 0)
+    again = [r for r in todo if acc[r].max(initial=0.0) >= redraw_min_prob] if draws > 1 else []
+    for k in range(1, draws):
+        for r, pr in _roi_probs(model, rois, again, n_points, voxel_m, batch, seed, k).items():
+            acc[r] = acc[r] + pr
+    n = dict.fromkeys(again, float(max(draws, 1)))
+    return _pool_mean(rois, {r: acc[r] / n.get(r, 1.0) for r in todo})
+
+
+def predict_pool_reference(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 16,
+                           seed: int = 0, draws: int = 1) -> np.ndarray:
+    """``predict_pool`` drawing every ROI ``draws`` times (no first-draw test)."""
+    todo = [r for r, mem in enumerate(rois.members) if len(mem)]
+    runs = [_roi_probs(model, rois, todo, n_points, voxel_m, batch, seed, k) for k in range(max(draws, 1))]
+    return _pool_mean(rois, {r: sum(run[r] for run in runs) / len(runs) for r in todo})
+
+
+def _roi_probs(model, rois: RoiSet, todo: list[int], n_points: int, voxel_m: float, batch: int, seed: int,
+               draw: int) -> dict[int, np.ndarray]:
+    """{ROI: probability (M_r,) of each of its member points} for draw ``draw`` of the ROIs ``todo``."""
     import torch
     from scipy.spatial import cKDTree
 
     torch.set_num_threads(2)
-    psum = np.zeros(len(rois.pool_idx))
-    pcnt = np.zeros(len(rois.pool_idx))
-    todo = [r for r, mem in enumerate(rois.members) if len(mem)]
+    out = {}
     with torch.inference_mode():
         for b in range(0, len(todo), batch):
             part = todo[b:b + batch]
             sels = [rois.members[r][sample_roi(rois.pool_xyz[rois.members[r]], n_points, voxel_m,
-                                               roi_rng(seed, rois.centres[r]))] for r in part]
+                                               roi_rng(seed, rois.centres[r], draw))] for r in part]
             x = torch.from_numpy(np.stack([rois.inputs(r, sel) for r, sel in zip(part, sels)]))
             p = torch.sigmoid(model(x)).numpy()
             for r, sel, pr in zip(part, sels, p):
-                mem = rois.members[r]
-                _, j = cKDTree(rois.pool_xyz[sel]).query(rois.pool_xyz[mem], k=1)
-                psum[mem] += pr[j]
-                pcnt[mem] += 1.0
+                _, j = cKDTree(rois.pool_xyz[sel]).query(rois.pool_xyz[rois.members[r]], k=1)
+                out[r] = pr[j].astype(np.float64)
+    return out
+
+
+def _pool_mean(rois: RoiSet, per_roi: dict[int, np.ndarray]) -> np.ndarray:
+    """Pool-point probabilities (U,): the mean over the ROIs holding each point of
+    ``per_roi`` {ROI: (M_r,)}; 0 in none."""
+    psum = np.zeros(len(rois.pool_idx))
+    pcnt = np.zeros(len(rois.pool_idx))
+    for r, pr in per_roi.items():
+        mem = rois.members[r]
+        psum[mem] += pr
+        pcnt[mem] += 1.0
     return np.where(pcnt > 0, psum / np.maximum(pcnt, 1), 0.0)

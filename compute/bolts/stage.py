@@ -89,7 +89,7 @@ def segment(rois: RoiSet, cfg) -> np.ndarray:
 
     model, meta = cached_model(str(cfg.weights or DEFAULT_WEIGHTS))
     return predict_pool(model, rois, int(meta.get("n_points", 512)), float(meta.get("sample_voxel_m", 0.01)),
-                        seed=cfg.sampling_seed)
+                        seed=cfg.sampling_seed, draws=cfg.inference_draws, redraw_min_prob=cfg.redraw_min_prob)
 
 
 def _valid(g: BoltGeom, cfg) -> bool:
