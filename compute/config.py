@@ -208,8 +208,8 @@ class BoltsConfig:
     weights: str | None = None  # None: the committed weights in compute/bolts/weights/
     sampling_seed: int = 0  # seeds each ROI's sample draw with its centre (infer.roi_rng); others: another draw
     # further sample draws of each ROI whose first draw looks bar-like, its points taking the mean
-    # (infer.predict_pool); validation 1090-1098 at 0.5: 2 or 3 draws give +3-5 TP at 8-9 FP but
-    # no more TP at 5 FP (min_verifier_prob 0.75: 123 / 5 against 124 / 5 with one draw), so off
+    # (infer.predict_pool); validation 1090-1098, three sampling seeds: 3 draws at min_verifier_prob
+    # 0.75 give 123.7 TP / 5.0 FP, one draw at 0.70 123.3 / 5.0: the same trade-off curve, so off
     inference_draws: int = 1  # draws per bar-like ROI in all (1: one draw per ROI)
     redraw_min_prob: float = 0.5  # ... bar-like: some point's first-draw probability at least this
     roof_normal_scale_m: float = 0.75  # scale of the excavation-surface normal estimate
