@@ -137,6 +137,11 @@ def run_pipeline(
         from compute.errors import InputError
 
         raise InputError(f"output folder {out_dir}: exists and is not a folder")
+    names = [n for n, _, _ in STAGES]
+    if getattr(cfg.bolts, "enabled", True) and stop_after not in names[:names.index("bolts")]:
+        from compute.bolts.stage import check_models
+
+        check_models(cfg.bolts, load=False)  # a mistyped weights path fails now, not minutes later
     ctx = Context(
         scan_path=Path(scan),
         out_dir=None if out_dir is None else Path(out_dir),

@@ -178,3 +178,23 @@ def test_read_config_names_the_file_and_the_problem(tmp_path):
         assert str(f) in str(e.value)
     with pytest.raises(InputError, match="cannot read options"):
         read_config(str(tmp_path / "missing.json"))
+
+
+def test_missing_bolt_model_files_fail_before_the_first_stage(tmp_path):
+    """A mistyped weights or verifier path is named before the scan is even read (it was
+    found at the bolt stage, after the structure work); a run that stops before the bolt
+    stage, or has it off, does not need the files."""
+    from compute.errors import InputError
+    from compute.pipeline import config_from_dict, run_pipeline
+
+    never_read = tmp_path / "no_such_scan.ply"
+    for opts, match in (({"bolts": {"weights": "/nowhere.pt"}}, "bolts.weights: no weights file at /nowhere.pt"),
+                        ({"bolts": {"verifier_weights": "/nowhere.json"}},
+                         "bolts.verifier_weights: no verifier file at /nowhere.json")):
+        with pytest.raises(InputError, match=match):
+            run_pipeline(never_read, None, config_from_dict(opts))
+        with pytest.raises(InputError, match="no_such_scan.ply"):  # only the scan's own error
+            run_pipeline(never_read, None, config_from_dict(opts), stop_after="joint_planes")
+    off = config_from_dict({"bolts": {"weights": "/nowhere.pt", "enabled": False}})
+    with pytest.raises(InputError, match="no_such_scan.ply"):
+        run_pipeline(never_read, None, off)

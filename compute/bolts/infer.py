@@ -12,14 +12,21 @@ from compute.bolts.roi import RoiSet, sample_roi
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "bolt_dgcnn.pt"
 
 
+def require_weights(path: str) -> None:
+    """InputError unless the segmenter weights file ``path`` exists (no torch import)."""
+    from compute.errors import InputError
+
+    if not Path(path).is_file():
+        raise InputError(f"bolts.weights: no weights file at {path} (train with `rocksupport train-bolts`)")
+
+
 @lru_cache(maxsize=4)
 def cached_model(path: str):
     """(model, meta) loaded once per process from ``path``."""
     from compute.bolts.dgcnn import load_model
     from compute.errors import InputError
 
-    if not Path(path).is_file():
-        raise InputError(f"bolts.weights: no weights file at {path} (train with `rocksupport train-bolts`)")
+    require_weights(path)
     try:
         return load_model(path)
     except Exception as e:  # torch raises many kinds (pickle, zip, key, size mismatch) for a bad file

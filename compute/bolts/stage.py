@@ -66,15 +66,18 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
     return idx, rois
 
 
-def check_models(cfg) -> None:
+def check_models(cfg, load: bool = True) -> None:
     """Load the segmenter and (when on) the verifier that ``cfg`` names, so that a missing
-    or unusable file is an InputError before a tool prepares its scans, not after."""
-    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model
+    or unusable file is an InputError before a tool prepares its scans, not after;
+    ``load=False`` only checks that the files exist (no torch import: the pipeline's
+    check before its first stage)."""
+    from compute.bolts.infer import DEFAULT_WEIGHTS, cached_model, require_weights
+    from compute.bolts.verify import require_verifier
 
     if cfg.method == "dgcnn":
-        cached_model(str(cfg.weights or DEFAULT_WEIGHTS))
+        (cached_model if load else require_weights)(str(cfg.weights or DEFAULT_WEIGHTS))
         if cfg.verifier:
-            load_verifier(str(cfg.verifier_weights or DEFAULT_VERIFIER))
+            (load_verifier if load else require_verifier)(str(cfg.verifier_weights or DEFAULT_VERIFIER))
 
 
 def segment(rois: RoiSet, cfg) -> np.ndarray:

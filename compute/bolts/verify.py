@@ -54,14 +54,21 @@ class Verifier:
 
 
 @lru_cache(maxsize=4)
+def require_verifier(path: str) -> None:
+    """InputError unless the verifier file ``path`` exists."""
+    from compute.errors import InputError
+
+    if not Path(path).is_file():
+        raise InputError(f"bolts.verifier_weights: no verifier file at {path} (fit with "
+                         "`python -m compute.bolts.verify`)")
+
+
 def load_verifier(path: str) -> Verifier:
     """The verifier in the JSON file ``path``; an InputError names a missing or unusable file."""
     from compute.errors import InputError
 
+    require_verifier(path)
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"bolts.verifier_weights: no verifier file at {path} (fit with "
-                         "`python -m compute.bolts.verify`)")
     try:
         d = json.loads(p.read_text())
         v = Verifier(tuple(d["features"]), np.asarray(d["mean"], float), np.asarray(d["scale"], float),
