@@ -1185,6 +1185,9 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
     with pytest.raises(InputError, match="bolts.verifier_weights: no verifier file at /nowhere.json"):
         check_models(BoltsConfig(verifier_weights="/nowhere.json"))
     check_models(BoltsConfig(method="geometric", weights=str(junk)))  # the baseline needs no network
+    check_models(BoltsConfig(weights=str(junk)), load=False)  # exists: the no-load check passes it
+    v = str(verify.DEFAULT_VERIFIER)
+    assert verify.load_verifier(v) is verify.load_verifier(v)  # loaded once per process
     opts = tmp_path / "o.json"
     opts.write_text(json.dumps({"bolts": {"weights": str(junk)}}))
     for main, argv in ((evaluate.main, ["--config", str(opts), str(tmp_path / "no_scan_needed")]),

@@ -53,7 +53,6 @@ class Verifier:
                            "coef": self.coef.tolist(), "intercept": self.intercept, "meta": self.meta}, indent=1)
 
 
-@lru_cache(maxsize=4)
 def require_verifier(path: str) -> None:
     """InputError unless the verifier file ``path`` exists."""
     from compute.errors import InputError
@@ -63,6 +62,7 @@ def require_verifier(path: str) -> None:
                          "`python -m compute.bolts.verify`)")
 
 
+@lru_cache(maxsize=4)
 def load_verifier(path: str) -> Verifier:
     """The verifier in the JSON file ``path``; an InputError names a missing or unusable file."""
     from compute.errors import InputError
@@ -153,11 +153,10 @@ def fit(X: np.ndarray, y: np.ndarray, C: float = 1.0, meta: dict | None = None) 
 
 def main(argv=None) -> int:
     import argparse
+    import dataclasses
     import time
 
     from compute.atomic import atomic_write_text
-    import dataclasses
-
     from compute.bolts.evaluate import is_eval_seed
     from compute.bolts.stage import check_models
     from compute.bolts.train import _seeds
