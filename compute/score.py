@@ -263,6 +263,13 @@ def nearest_raw(raw_tree, xyz: np.ndarray) -> np.ndarray:
     return raw_tree.query(xyz, k=1, workers=-1)[1]
 
 
+def mixed_at(labels, idx: np.ndarray) -> np.ndarray | None:
+    """(N,) bool: the simulator's mixed-pixel flag of the raw points ``idx`` (N,), from the
+    labels dict (``mixed``, (R,)); None when the labels carry no such flag."""
+    mixed = labels.get("mixed") if isinstance(labels, dict) else None
+    return None if mixed is None else np.asarray(mixed)[idx] > 0
+
+
 def score_bolt_points(pred_bolt_id: np.ndarray, gt_class: np.ndarray, gt_mixed: np.ndarray | None = None) -> dict:
     """Point-level bolt IoU/precision/recall; points whose GT class is plate_nut are ignored.
     pred_bolt_id, gt_class: (N,) per processed point. With gt_mixed (N,) bool (the point's
@@ -343,9 +350,7 @@ def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreCon
         out["bolt_points"] = _missing("result has no bolts")
     else:
         idx = nearest_raw(raw[0], np.asarray(points.xyz, dtype=np.float64))
-        mixed = gt_labels.get("mixed") if isinstance(gt_labels, dict) else None
-        out["bolt_points"] = score_bolt_points(points.bolt_id, raw[1][idx],
-                                               None if mixed is None else np.asarray(mixed)[idx] > 0)
+        out["bolt_points"] = score_bolt_points(points.bolt_id, raw[1][idx], mixed_at(gt_labels, idx))
     return out
 
 

@@ -110,8 +110,8 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     from compute.bolts.stage import bolts_stage, candidates_and_rois
     from compute.config import PipelineConfig
     from compute.plyio import read_ply
-    from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth, nearest_raw,
-                               score_bolt_points, score_bolts)
+    from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth, mixed_at,
+                               nearest_raw, score_bolt_points, score_bolts)
 
     gt_dir = Path(gt_dir)
     cfg = config or PipelineConfig()
@@ -131,7 +131,7 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     idx = nearest_raw(raw[0], pxyz)  # one query for every per-point label below
     gt_cls = raw[1][idx]
     gt_bolt = processed_bolt_ids(idx, raw_xyz, raw_cls, raw_bolt, pxyz)
-    mixed = np.asarray(labels["mixed"])[idx] > 0 if "mixed" in labels else None
+    mixed = mixed_at(labels, idx)
     scfg = ScoreConfig()
     for m in methods:
         ctx.result.bolts, ctx.bolt_id, ctx.result.messages = None, None, []

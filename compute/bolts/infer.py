@@ -64,8 +64,9 @@ def predict_pool(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int 
     for k in range(1, draws):
         for r, pr in _roi_probs(model, rois, again, n_points, voxel_m, batch, seed, k).items():
             acc[r] = acc[r] + pr
-    n = dict.fromkeys(again, float(max(draws, 1)))
-    return _pool_mean(rois, {r: acc[r] / n.get(r, 1.0) for r in todo})
+    for r in again:
+        acc[r] = acc[r] / draws
+    return _pool_mean(rois, acc)
 
 
 def predict_pool_reference(model, rois: RoiSet, n_points: int, voxel_m: float, batch: int = 16,
