@@ -442,7 +442,8 @@ def _json_safe(obj):
 # ---- loading and the CLI -------------------------------------------------------------------
 def load_ground_truth(gt_dir: Path, with_points: bool = True, with_mixed: bool = False):
     """-> (GroundTruth, raw xyz (R, 3) or None, class ids (R,) or None); with ``with_mixed``
-    the labels as {"class_id": (R,), "mixed": (R,) or absent} instead of the class ids."""
+    the labels as {"class_id": (R,), "mixed": (R,), "bolt_id": (R,)} (either of the last two
+    absent when labels.ply lacks it) instead of the class ids."""
     from compute.model import GroundTruth
     from compute.plyio import read_ply
 
@@ -466,8 +467,9 @@ def load_ground_truth(gt_dir: Path, with_points: bool = True, with_mixed: bool =
     cls = labels["class_id"].astype(np.int32)
     if with_mixed:
         lab = {"class_id": cls}
-        if "mixed" in labels and len(labels["mixed"]) == len(xyz):
-            lab["mixed"] = np.asarray(labels["mixed"]).astype(np.int32)
+        for k in ("mixed", "bolt_id"):
+            if k in labels and len(labels[k]) == len(xyz):
+                lab[k] = np.asarray(labels[k]).astype(np.int64 if k == "bolt_id" else np.int32)
         return gt, xyz, lab
     return gt, xyz, cls
 

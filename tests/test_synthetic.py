@@ -55,6 +55,14 @@ def test_files_and_labels(tmp_path, sim):
     assert scan["x"].min() > 4e5 and scan["z"].max() < -1200
     nm = sim.labels["mixed"] == 0  # range noise is unbiased off the mixed pixels
     np.testing.assert_allclose(np.mean(sim.xyz[nm] - sim.xyz_clean[nm], axis=0), 0.0, atol=3e-4)
+    # the scorer's reader hands back the labels it needs from one read of labels.ply
+    from compute.score import load_ground_truth
+
+    gt2, xyz, labels = load_ground_truth(tmp_path / "s", with_mixed=True)
+    np.testing.assert_array_equal(xyz, np.stack([scan["x"], scan["y"], scan["z"]], 1))
+    for k in ("class_id", "mixed", "bolt_id"):
+        np.testing.assert_array_equal(labels[k], lab[k])
+    assert len(gt2.bolts) == len(gt.bolts)
 
 
 def test_bolt_points_lie_on_their_bar_or_plate(sim):

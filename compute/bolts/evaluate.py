@@ -109,18 +109,20 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     from compute.bolts.bench import prepare
     from compute.bolts.stage import bolts_stage, candidates_and_rois
     from compute.config import PipelineConfig
-    from compute.plyio import read_ply
     from compute.score import (ScoreConfig, _drive_length, _raw_index, load_ground_truth, mixed_at,
                                nearest_raw, score_bolt_points, score_bolts)
 
     gt_dir = Path(gt_dir)
     cfg = config or PipelineConfig()
+    gt, raw_xyz, labels = load_ground_truth(gt_dir, with_mixed=True)  # labels.ply read once, before any work
+    if raw_xyz is None or "bolt_id" not in labels:
+        from compute.errors import InputError
+
+        raise InputError(f"{gt_dir}: needs scan.ply and labels.ply with a 'bolt_id' property")
+    raw_cls, raw_bolt = labels["class_id"], labels["bolt_id"]
     t0 = time.perf_counter()
     ctx, points = prepare(gt_dir / "scan.ply", cfg)
     out = {"scan": str(gt_dir), "prepare_s": round(time.perf_counter() - t0, 1), "points": points}
-    gt, raw_xyz, raw_cls = load_ground_truth(gt_dir)
-    labels = read_ply(gt_dir / "labels.ply")
-    raw_bolt = np.asarray(labels["bolt_id"]).astype(np.int64)
     cidx, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, cfg.bolts,
                                      np.asarray(ctx.linearity))
     out["candidates"] = {"points": int(len(cidx)), "rois": len(rois), "pool_points": int(len(rois.pool_idx)),
