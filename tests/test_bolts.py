@@ -768,6 +768,33 @@ def test_training_stages_carry_their_own_seeds():
     assert [bool(s["protrusion"]) for s in stages_of(prot)] == [False, True]
 
 
+def test_thinning_augmentation_samples_a_share_of_the_roi_with_its_own_eigenvalues():
+    """train-bolts --thin: a thinned ROI is sampled from a random share of its points, and
+    the eigenvalues of those points come from the points kept, not the full ROI."""
+    from compute.bolts.roi import normalised_eigenvalues
+    from compute.bolts.train import _samples
+    from compute.model import CLASS_ID
+
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-0.1, 0.1, (400, 3)).astype(np.float32)
+    d = {"pool_xyz": pts, "pool_feat": normalised_eigenvalues(pts, pts, 0.025),
+         "pool_class": np.full(400, CLASS_ID["rock"], np.int8), "centres": np.zeros((1, 3), np.float32),
+         "members": np.arange(400, dtype=np.int32), "starts": np.array([0, 400])}
+    x0, _ = _samples(d, 0.15, 512, 0.01, np.random.default_rng(0), [0])
+    assert len(np.unique(x0[0, :3].T, axis=0)) == 400  # every point, then repeats
+    x, _ = _samples(d, 0.15, 512, 0.01, np.random.default_rng(0), [0], thin=(1.0, 0.3, 0.3))
+    kept = np.unique(x[0, :3].T * 0.15, axis=0)
+    assert 80 <= len(kept) <= 160  # ~30 % of 400
+    ev = normalised_eigenvalues(kept, kept, 0.025)
+    got = {tuple(np.round(p, 6)): f for p, f in zip(x[0, :3].T * 0.15, x[0, 3:].T)}
+    for p, f in zip(kept, ev):
+        np.testing.assert_allclose(got[tuple(np.round(p, 6))], f, atol=1e-5)
+    assert not np.allclose(ev, normalised_eigenvalues(pts, kept, 0.025))  # sparser neighbourhoods
+    # thin probability 0: the plain samples, draw for draw
+    x2, _ = _samples(d, 0.15, 512, 0.01, np.random.default_rng(0), [0], thin=(0.0, 0.3, 0.3))
+    np.testing.assert_array_equal(x2, x0)
+
+
 def test_hard_negative_mining_counts_the_samples_labelled_bar():
     """mine_hard counts, per ROI, the samples that the model puts above the threshold."""
     import torch
@@ -1201,6 +1228,15 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
     for bad in ("x", "1005-1000", "1000-", ""):
         with pytest.raises(InputError, match="seeds"):
             _seeds(bad)
+    from argparse import Namespace
+
+    from compute.bolts.train import _thin
+
+    assert _thin(Namespace(thin=0.0, thin_keep="0.35-1.0")) is None
+    assert _thin(Namespace(thin=0.5, thin_keep="0.35-1.0")) == (0.5, 0.35, 1.0)
+    for p_, keep in ((0.5, "x"), (0.5, "0.9-0.2"), (1.5, "0.35-1.0"), (0.5, "0-1")):
+        with pytest.raises(InputError, match="--thin"):
+            _thin(Namespace(thin=p_, thin_keep=keep))
 
 
 def test_evaluate_runs_the_configuration_it_is_given(tmp_path, monkeypatch):

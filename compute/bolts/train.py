@@ -60,12 +60,33 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="hard bolt ROIs per bolt ROI per epoch: ROIs in which the --init weights label less "
                         "than --hard-pos-recall of the bar samples as bar (0: off)")
     p.add_argument("--hard-pos-recall", type=float, default=0.8)
+    p.add_argument("--thin", type=float, default=0.0, metavar="P",
+                   help="thinning augmentation: share P of the training samples keep only a random "
+                        "--thin-keep share of their ROI's points (eigenvalues recomputed; 0: off)")
+    p.add_argument("--thin-keep", default="0.35-1.0", metavar="LO-HI",
+                   help="range of the share of points a thinned ROI keeps")
     p.add_argument("--protrusion", action="store_true",
                    help="ROIs also from the protrusion candidates (bolts.protrusion, off by default)")
 
 
 STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio", "protrusion")
 HARD_KEYS = ("hard_neg_ratio", "hard_min_points", "hard_pos_ratio", "hard_pos_recall")  # a stage recorded without them mined nothing
+
+
+def _thin(args) -> tuple[float, float, float] | None:
+    """(probability, lowest, highest keep share) from --thin / --thin-keep; None when off."""
+    from compute.errors import InputError
+
+    p = float(getattr(args, "thin", 0.0) or 0.0)
+    if p == 0:
+        return None
+    try:
+        lo, hi = (float(v) for v in str(args.thin_keep).split("-"))
+    except ValueError:
+        raise InputError(f"--thin-keep={args.thin_keep!r}: expected LO-HI, e.g. 0.35-1.0") from None
+    if not (0 < p <= 1 and 0 < lo <= hi <= 1):
+        raise InputError(f"--thin={p} / --thin-keep={args.thin_keep}: need 0 < P <= 1 and 0 < LO <= HI <= 1")
+    return p, lo, hi
 
 
 def stages_of(pm: dict) -> list[dict]:
@@ -97,7 +118,9 @@ def candidate_key(bcfg) -> str:
 
     fields = ["prefilter", "curvature_percentile", "linearity_percentile", "roi_radius_m",
               "roi_feature_radius_m", "min_component_points", "candidate_link_m", "roi_spacing_m"]
-    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_"))
+    # bar_count_removed is left out: the cached prepared scans hold no removed points, so it
+    # does not change the ROIs cut from them (add it when they do)
+    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_") and k != "bar_count_removed")
     if getattr(bcfg, "protrusion", False):  # off: the same ROIs, and key, as before the option existed
         fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("protrusion"))
     text = ",".join(f"{k}={getattr(bcfg, k)!r}" for k in fields)
@@ -131,19 +154,31 @@ def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
     return d
 
 
-def _samples(d: dict, radius: float, n: int, voxel: float, rng, rois: list[int]):
-    """Stack network inputs (B, 6, n) and labels (B, n) for ROI indices ``rois`` of seed data d."""
+def _samples(d: dict, radius: float, n: int, voxel: float, rng, rois: list[int],
+             thin: tuple[float, float, float] | None = None, feature_radius: float = 0.025):
+    """Stack network inputs (B, 6, n) and labels (B, n) for ROI indices ``rois`` of seed data d.
+
+    ``thin`` (probability, lowest and highest keep fraction): with that probability an
+    ROI is first thinned to a random share of its points (a scan from farther away) and
+    its eigenvalues are computed again (``feature_radius``, m) from the points kept."""
     import numpy as np
 
-    from compute.bolts.roi import sample_roi
+    from compute.bolts.roi import normalised_eigenvalues, sample_roi
     from compute.model import CLASS_ID
 
     xs, ys = [], []
     for r in rois:
         mem = d["members"][d["starts"][r]:d["starts"][r + 1]]
-        sel = mem[sample_roi(d["pool_xyz"][mem].astype(np.float64), n, voxel, rng)]
+        feat = None
+        if thin is not None and thin[0] > 0 and rng.random() < thin[0]:
+            kept = mem[rng.random(len(mem)) < rng.uniform(thin[1], thin[2])]
+            if len(kept) >= 3:
+                mem = kept
+                feat = normalised_eigenvalues(d["pool_xyz"][mem], d["pool_xyz"][mem], feature_radius)
+        pick = sample_roi(d["pool_xyz"][mem].astype(np.float64), n, voxel, rng)
+        sel = mem[pick]
         xyz = (d["pool_xyz"][sel] - d["centres"][r]) / radius
-        xs.append(np.concatenate([xyz, d["pool_feat"][sel]], 1).T)
+        xs.append(np.concatenate([xyz, d["pool_feat"][sel] if feat is None else feat[pick]], 1).T)
         ys.append((d["pool_class"][sel] == CLASS_ID["bolt"]).astype(np.float32))
     return np.stack(xs).astype(np.float32), np.stack(ys)
 
@@ -244,7 +279,8 @@ def mine_hard(model, data: list[dict], items: list[tuple[int, int]], n: int, vox
 def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: int, batch: int, lr: float,
           neg_ratio: float, voxel: float = 0.01, seed: int = 0, log=print, on_epoch=None, init=None,
           hard_neg_ratio: float = 0.0, hard_min_points: int = 5, stats: dict | None = None,
-          hard_pos_ratio: float = 0.0, hard_pos_recall: float = 0.8):
+          hard_pos_ratio: float = 0.0, hard_pos_recall: float = 0.8,
+          thin: tuple[float, float, float] | None = None):
     """Train a BoltDGCNN; returns (model, history list of per-epoch dicts, pos_weight).
     ``on_epoch(model, hist, pos_weight)`` runs after every epoch (checkpoints).
 
@@ -253,7 +289,8 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
     distractors) are mined once before the first epoch, and every epoch adds a draw of
     ``hard_neg_ratio`` x (bolt ROIs) of them to the usual random draw; ``stats`` (a dict)
     receives the mining counts. ``hard_pos_ratio`` likewise adds bolt ROIs in which the
-    initial weights find less than ``hard_pos_recall`` of the bar samples."""
+    initial weights find less than ``hard_pos_recall`` of the bar samples. ``thin``: the
+    thinning augmentation of ``_samples`` (None: off)."""
     import numpy as np
     import torch
 
@@ -324,7 +361,8 @@ def train(train_data: list[dict], val_data: list[dict], bcfg, epochs: int, n: in
             part = [items[j] for j in order[b:b + batch]]
             xs, ys = [], []
             for i in sorted({i for i, _ in part}):
-                x, y = _samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r for k, r in part if k == i])
+                x, y = _samples(train_data[i], bcfg.roi_radius_m, n, voxel, rng, [r for k, r in part if k == i],
+                                thin=thin, feature_radius=bcfg.roi_feature_radius_m)
                 xs.append(x)
                 ys.append(y)
             x, y = np.concatenate(xs), np.concatenate(ys)
@@ -442,6 +480,7 @@ def main(args: argparse.Namespace) -> int:
             "hard_min_points": args.hard_min_points if args.hard_neg_ratio > 0 else None,
             "hard_pos_ratio": args.hard_pos_ratio,
             "hard_pos_recall": args.hard_pos_recall if args.hard_pos_ratio > 0 else None, **mine_stats,
+            "thin": list(_thin(args)) if _thin(args) else None,
             "candidate_key": candidate_key(bcfg),
         }
 
@@ -453,7 +492,7 @@ def main(args: argparse.Namespace) -> int:
                             log=lambda m: print(m, flush=True), on_epoch=checkpoint, init=args.init,
                             hard_neg_ratio=args.hard_neg_ratio, hard_min_points=args.hard_min_points,
                             stats=mine_stats, hard_pos_ratio=args.hard_pos_ratio,
-                            hard_pos_recall=args.hard_pos_recall)
+                            hard_pos_recall=args.hard_pos_recall, thin=_thin(args))
     t_train = time.perf_counter() - t1
     meta = meta_of(hist, pw)
     save_model(model, args.out, meta)
