@@ -210,7 +210,8 @@ def bench_bolt_rows(ctx) -> list[dict]:
 
             torch.set_num_threads(2)
             full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
-            d = bench_prepared(ctx.xyz, ctx.curvature, full, methods, linearity=ctx.linearity)
+            d = bench_prepared(ctx.xyz, ctx.curvature, full, methods, linearity=ctx.linearity,
+                               removed_xyz=ctx.outlier_xyz)
             m = d[methods[0]]
             out.append({"name": f"bolts ({methods[0]})", "seconds": m["seconds"], "cpu_seconds": m["cpu_seconds"],
                         "steps_s": m["timings"], "rois": m["rois"], "bolts": m["bolts"],

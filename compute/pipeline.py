@@ -39,6 +39,7 @@ class Context:
     raw_intensity: np.ndarray | None = None  # (R,) float32 or None
     clean_xyz: np.ndarray | None = None  # (M, 3) full-resolution cloud after outlier removal
     clean_intensity: np.ndarray | None = None
+    outlier_xyz: np.ndarray | None = None  # (O, 3) local: the raw points outlier removal dropped (bolt prefilter)
     xyz: np.ndarray | None = None  # (N, 3) processed cloud (voxelised, floor removed)
     intensity: np.ndarray | None = None  # (N,)
     floor_xyz: np.ndarray | None = None  # (F, 3) points classified as floor

@@ -335,7 +335,8 @@ def _raw(ctx):
 
 
 def outlier_stage(ctx, cfg) -> None:
-    """Statistical outlier removal on voxel centroids -> ctx.clean_xyz (full resolution)."""
+    """Statistical outlier removal on voxel centroids -> ctx.clean_xyz (full resolution)
+    and ctx.outlier_xyz (the raw points of the dropped voxels)."""
     raw = _raw(ctx)
     ctx.progress("outliers", 0.1, f"voxel grid {cfg.grid_m} m on {len(raw):,} points")
     cent, inv, counts, inten_v = voxel_grid_mean(raw, cfg.grid_m, ctx.raw_intensity)
@@ -350,6 +351,8 @@ def outlier_stage(ctx, cfg) -> None:
     ri = ctx.raw_intensity
     ctx.clean_xyz, ci = keep_by_voxel(raw, inv, keep_v, 64, np.zeros(0, np.float32) if ri is None else ri)
     ctx.clean_intensity = None if ri is None else ci
+    # the few dropped points (~1 %) stay for the bolt prefilter's free-standing tests
+    ctx.outlier_xyz = keep_by_voxel(raw, inv, ~keep_v, 64, np.zeros(0, np.float32))[0]
     inten = None if inten_v is None else inten_v[keep_v]
     # the voxel stage reuses these centroids when it uses the same grid
     ctx.extra["voxel_cache"] = (cfg.grid_m, cent[keep_v], inten)

@@ -159,6 +159,42 @@ def test_prefilter_keeps_a_bar_and_rejects_a_rock_step():
     assert (pc2.surface_angle[on_step] > 65).all()
 
 
+def test_prefilter_counts_the_points_outlier_removal_dropped():
+    """Two identical bars; beside the second lie sparse returns (a grazing surface, mixed
+    pixels) that outlier removal dropped. Counted (``bar_count_removed``, the default) they
+    fill its shell and it is rejected; the counts equal those over the undivided cloud, on
+    both the grid and the KD-tree path."""
+    from scipy.spatial import cKDTree
+
+    from compute.bolts.prefilter import bar_pieces
+
+    rng = np.random.default_rng(9)
+    g = np.arange(0, 1.2, 0.006)
+    x, y = [a.ravel() + rng.uniform(-0.003, 0.003, a.size) for a in np.meshgrid(g, g)]
+    rock = np.stack([x, y, np.full(x.size, 3.0)], 1)
+    b1, p1 = make_bolt(rng, np.array([0.3, 0.6, 3.0]), [0, 0, 1.0], 0.2)
+    b2, p2 = make_bolt(rng, np.array([0.9, 0.6, 3.0]), [0, 0, 1.0], 0.2)
+    full = np.concatenate([rock, b1, p1, b2, p2])
+    th, r, h = rng.uniform(0, 2 * np.pi, 400), rng.uniform(0.035, 0.055, 400), rng.uniform(2.8, 2.98, 400)
+    removed = np.stack([0.9 + r * np.cos(th), 0.6 + r * np.sin(th), h], 1)
+    cent, _, lin = processed(full)
+    cfg = BoltsConfig()
+    alone = bar_pieces(cent, lin, full, cfg)
+    assert len(alone.centre[alone.keep]) == 2
+    got = bar_pieces(cent, lin, full, cfg, removed_xyz=removed)
+    kept = got.centre[got.keep]
+    assert len(kept) == 1 and np.linalg.norm(kept[0, :2] - [0.3, 0.6]) < 0.03
+    both = bar_pieces(cent, lin, np.concatenate([full, removed]), cfg)
+    whole = np.concatenate([full, removed])
+    tree = bar_pieces(cent, lin, full, cfg, full_tree=cKDTree(full), removed_xyz=removed)
+    for a in (both, tree):
+        for k in ("core", "shell", "caps", "keep"):
+            np.testing.assert_array_equal(getattr(got, k), getattr(a, k))
+    assert bar_pieces(cent, lin, whole, cfg, full_tree=cKDTree(whole)).keep.tolist() == got.keep.tolist()
+    off = bar_pieces(cent, lin, full, BoltsConfig(bar_count_removed=False), removed_xyz=removed)
+    np.testing.assert_array_equal(off.keep, alone.keep)
+
+
 def test_prefilter_rejects_a_piece_whose_line_runs_on():
     """A free-standing wire (a cable span) whose processed points are linear over only
     15 cm passes the shape, core and shell tests like a bar, but at full resolution its

@@ -82,6 +82,31 @@ def test_outliers_removed_surface_kept():
     assert keep[:len(surf)].mean() > 0.85
 
 
+def test_outlier_stage_keeps_the_dropped_points_apart():
+    """The stage's clean cloud and its dropped points (for the bolt prefilter) split the
+    raw cloud: together every raw point once, the junk mostly among the dropped."""
+    from pathlib import Path
+
+    from compute.config import OutlierConfig
+    from compute.pipeline import Context
+    from compute.preprocess import outlier_stage
+
+    rng = np.random.default_rng(1)
+    surf = _surface()
+    junk = rng.uniform([0, 0, -0.5], [2, 2, 1.5], (300, 3))
+    junk = junk[np.abs(junk[:, 2] - (0.3 * junk[:, 0] + 0.2 * junk[:, 1])) > 0.2]
+    raw = np.concatenate([surf, junk])
+    ctx = Context(scan_path=Path("x.ply"), out_dir=None, progress=lambda *a: None, cancel=lambda: False)
+    ctx.raw_xyz = raw
+    outlier_stage(ctx, OutlierConfig())
+    assert len(ctx.clean_xyz) + len(ctx.outlier_xyz) == len(raw)
+    both = np.concatenate([ctx.clean_xyz, ctx.outlier_xyz])
+    assert np.array_equal(np.unique(both, axis=0), np.unique(raw, axis=0))
+    is_junk = {tuple(p) for p in junk}
+    assert np.mean([tuple(p) in is_junk for p in ctx.outlier_xyz]) > 0.3
+    assert sum(tuple(p) in is_junk for p in ctx.outlier_xyz) > 0.9 * len(junk)
+
+
 def test_spacing_knn_agrees_with_delaunay():
     cent, _, _ = voxel_grid(_surface(40000), 0.02)
     knn = point_spacing(cent, method="knn")

@@ -15,10 +15,11 @@ from pathlib import Path
 
 
 def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg=None, repeat: int = 1,
-                   linearity=None) -> dict:
+                   linearity=None, removed_xyz=None) -> dict:
     """Bolt-stage seconds per method on prepared local-frame arrays:
     xyz (N, 3) processed cloud, curvature (N,), full_xyz (M, 3) cleaned full resolution,
-    linearity (N,) (the default prefilter needs it).
+    linearity (N,) (the default prefilter needs it), removed_xyz (O, 3) or None: the points
+    outlier removal dropped.
     -> {method: {"seconds", "timings", "rois", "bolts"}, "model_load_s": float}."""
     import numpy as np
 
@@ -39,7 +40,7 @@ def bench_prepared(xyz, curvature, full_xyz, methods=("dgcnn", "geometric"), cfg
         for _ in range(max(1, repeat)):
             t0 = time.perf_counter()
             t1 = time.process_time()
-            det = detect(xyz, np.asarray(curvature), full_xyz, c, linearity=linearity)
+            det = detect(xyz, np.asarray(curvature), full_xyz, c, linearity=linearity, removed_xyz=removed_xyz)
             cpu = time.process_time() - t1
             dt = time.perf_counter() - t0
             if best is None or dt < best[0]:
@@ -61,7 +62,8 @@ def bench_bolts(scan: str | Path, methods=("dgcnn", "geometric"), config=None, r
     ctx, points = prepare(scan, config)
     res = bench_prepared(ctx.xyz, ctx.curvature, ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz,
                          methods, cfg=getattr(config, "bolts", None), repeat=repeat,
-                         linearity=None if ctx.linearity is None else np.asarray(ctx.linearity))
+                         linearity=None if ctx.linearity is None else np.asarray(ctx.linearity),
+                         removed_xyz=ctx.outlier_xyz)
     res["points"] = points
     return res
 

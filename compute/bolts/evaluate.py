@@ -124,7 +124,7 @@ def evaluate_scan(gt_dir, methods=("dgcnn", "geometric"), config=None) -> dict:
     ctx, points = prepare(gt_dir / "scan.ply", cfg)
     out = {"scan": str(gt_dir), "prepare_s": round(time.perf_counter() - t0, 1), "points": points}
     cidx, rois = candidates_and_rois(ctx.xyz, np.asarray(ctx.curvature), ctx.clean_xyz, cfg.bolts,
-                                     np.asarray(ctx.linearity))
+                                     np.asarray(ctx.linearity), ctx.outlier_xyz)
     out["candidates"] = {"points": int(len(cidx)), "rois": len(rois), "pool_points": int(len(rois.pool_idx)),
                          **roi_recall(gt.bolts, raw_xyz - ctx.offset, raw_cls, raw_bolt, rois.centres,
                                       cfg.bolts.roi_radius_m)}

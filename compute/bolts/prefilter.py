@@ -285,11 +285,14 @@ def _shape_ok(cnt: np.ndarray, length: np.ndarray, rms: np.ndarray, cfg) -> np.n
 
 
 def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg,
-               full_tree: cKDTree | None = None) -> Pieces:
+               full_tree: cKDTree | None = None, removed_xyz: np.ndarray | None = None) -> Pieces:
     """Candidate bar pieces of the processed cloud xyz (N, 3) with linearity (N,), tested
     against the full-resolution cloud full_xyz (M, 3). ``cfg``: BoltsConfig (fields
     ``bar_*``, ``min_component_points``). With ``full_tree`` (a KD-tree of full_xyz) the
-    counts come from the plain ``shell_counts``, else from ``shell_counts_grid``."""
+    counts come from the plain ``shell_counts``, else from ``shell_counts_grid``.
+    removed_xyz (O, 3): the full-resolution points that outlier removal dropped; with
+    ``cfg.bar_count_removed`` the core, shell and cap counts include them (a sparse return
+    beside a rock edge or a wire is still a surface there, see ``BoltsConfig``)."""
     e = np.zeros(0)
     if len(xyz) == 0 or len(full_xyz) == 0:
         z = np.zeros((0, 3))
@@ -326,6 +329,13 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
         else:  # the plain path, over a KD-tree of full_xyz
             core[todo], shell[todo], caps[todo] = shell_counts(
                 full_tree, full_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
+        if removed_xyz is not None and len(removed_xyz) and getattr(cfg, "bar_count_removed", False):
+            more = (shell_counts_grid(removed_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
+                    if full_tree is None else
+                    shell_counts(cKDTree(removed_xyz), removed_xyz, centre[todo], axis[todo], length[todo],
+                                 cfg.bar_core_m, shell_m, cap_m))
+            for total, extra in zip((core, shell, caps), more):
+                total[todo] += extra  # counts of disjoint point sets add
     # the freer half decides: shell / core there
     ratio = np.min(shell / np.maximum(core, 1), axis=1)
     keep = shape_ok & (core.sum(1) >= cfg.bar_min_core_points) & (ratio <= cfg.bar_max_shell_ratio)

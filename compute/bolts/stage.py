@@ -31,8 +31,10 @@ class Detection:
     confidences: list[float | None] = field(default_factory=list)  # verifier's probability per bolt; None: verifier off
 
 
-def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[np.ndarray, RoiSet]:
-    """Candidate points of the processed cloud and the ROIs cut around them from full_xyz.
+def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None, removed_xyz=None) -> tuple[np.ndarray, RoiSet]:
+    """Candidate points of the processed cloud and the ROIs cut around them from full_xyz
+    (removed_xyz: the full-resolution points outlier removal dropped, for the prefilter's
+    counts; ``prefilter.bar_pieces``).
 
     With ``cfg.prefilter`` (default) one ROI per bar-like piece of linear points
     (``compute.bolts.prefilter``; needs ``linearity``) and, with ``cfg.protrusion``
@@ -47,7 +49,7 @@ def candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity=None) -> tuple[
 
         if linearity is None:
             raise InputError("bolts.prefilter: needs the processed cloud's linearity (features stage)")
-        pc = bar_pieces(xyz, np.asarray(linearity), full_xyz, cfg)
+        pc = bar_pieces(xyz, np.asarray(linearity), full_xyz, cfg, removed_xyz=removed_xyz)
         idx = pc.idx[pc.keep[pc.comp]]
         centres = pc.centre[pc.keep]
         if cfg.protrusion:
@@ -114,13 +116,14 @@ def bar_piece_points(rois: RoiSet) -> np.ndarray | None:
 
 
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
-           progress=None, linearity=None) -> Detection:
+           progress=None, linearity=None, removed_xyz=None) -> Detection:
     """Bolts in a processed cloud xyz (N, 3) with curvature (N,) and linearity (N,) (needed
     by the default prefilter, and by ``cfg.linearity_percentile``), ROIs cut from the
-    full-resolution cloud full_xyz (M, 3); all local frame, metres."""
+    full-resolution cloud full_xyz (M, 3); removed_xyz (O, 3) or None: the full-resolution
+    points that outlier removal dropped (``candidates_and_rois``); all local frame, metres."""
     tm = {}
     t0 = time.perf_counter()
-    cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity)
+    cidx, rois = candidates_and_rois(xyz, curvature, full_xyz, cfg, linearity, removed_xyz)
     tm["candidates_rois"] = time.perf_counter() - t0
     if progress:
         progress(0.2, f"{len(rois)} ROIs from {len(cidx)} candidate points")
@@ -227,7 +230,7 @@ def bolts_stage(ctx, cfg) -> None:
     full = ctx.clean_xyz if ctx.clean_xyz is not None else ctx.xyz
     lin = None if ctx.linearity is None else np.asarray(ctx.linearity)
     det = detect(ctx.xyz, np.asarray(ctx.curvature), full, cfg,
-                 progress=lambda f, m: ctx.progress("bolts", f, m), linearity=lin)
+                 progress=lambda f, m: ctx.progress("bolts", f, m), linearity=lin, removed_xyz=ctx.outlier_xyz)
     ctx.check_cancel()
     ctx.bolt_id = processed_labels(ctx.xyz, det, cfg.label_reach_m)
     out = []
