@@ -254,8 +254,8 @@ class BoltsConfig:
     bar_surface_scale_m: float = 0.3  # surface normal from the processed cloud within this
     # the core, shell and cap counts also take the full-resolution points that outlier removal
     # dropped (sparse returns beside rock edges, wires, shotcrete lips): validation drives
-    # 1080-1082 and 1090-1098 (443 bolts), mean of sampling seeds 0-2, verifier threshold 0.70:
-    # 286.7 TP / 14.0 FP -> 281.0 / 6.3 (model card)
+    # 1080-1082 and 1090-1098 (443 bolts), mean of sampling seeds 0-2, the verifier fitted
+    # before it, threshold 0.70: 286.7 TP / 14.0 FP -> 281.0 / 6.3 (model card)
     bar_count_removed: bool = True
     # detection verifier (compute/bolts/verify.py, network method): a logistic regression over
     # each detection's probabilities, size, radius and the points around its axis keeps it when
@@ -264,9 +264,9 @@ class BoltsConfig:
     verifier: bool = True
     verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
-    # 1090-1098, 443 bolts, mean of sampling seeds 0-2, with bar_count_removed): 0.65 ->
-    # 289.3 TP / 8.3 FP (0.60: 296.0 / 9.7, precision 0.968; 0.70: 281.0 / 6.3)
-    min_verifier_prob: float = 0.65
+    # 1090-1098, 443 bolts, mean of sampling seeds 0-2; the verifier fitted with
+    # bar_count_removed): 0.70 -> 287.3 TP / 8.7 FP (0.65: 296.3 / 10.0, precision 0.967)
+    min_verifier_prob: float = 0.70
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On

@@ -1212,6 +1212,24 @@ def test_features_have_one_row_per_bolt_even_with_none():
     assert detect(cent, curv, xyz, BoltsConfig(method="geometric"), linearity=lin).features is None
 
 
+def test_prepared_training_scans_keep_the_dropped_points(tmp_path):
+    """The cached prepared scans of training and verifier fitting carry the points that
+    outlier removal dropped, so their ROIs and detections are those of the pipeline
+    (``bolts.bar_count_removed``); a reload from the cache gives the same arrays."""
+    from compute.bolts.dataset import prepared_scan
+    from compute.synthetic.config import SimConfig
+    from compute.synthetic.simulate import simulate
+
+    sim = simulate(SimConfig.small(seed=1001, length_m=4.0, bolted_from_m=1.0, bolted_to_m=3.0,
+                                   angular_step_deg=0.5, stations=1))
+    d = prepared_scan(1001, "train", tmp_path, sim)
+    assert len(d["clean_xyz"]) + len(d["outlier_xyz"]) == int(d["n_raw"][0]) == len(sim.xyz)
+    assert len(d["outlier_xyz"]) > 0
+    again = prepared_scan(1001, "train", tmp_path)
+    np.testing.assert_array_equal(again["outlier_xyz"], d["outlier_xyz"])
+    assert [p.name for p in tmp_path.iterdir()] == ["train_1001_prepared_v3.npz"]
+
+
 def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
     """A bolt-free 10 m drive scanned at 0.17 deg (the demo sample's density), with its
     cables, hangers, eye bolts, pipes, mesh and duct: the default pipeline reports no bolt

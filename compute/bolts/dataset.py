@@ -82,8 +82,9 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
 
     from compute.model import GTBolt
 
-    # v2: scans of the simulator whose step walls give no returns (4612c34); v1 files are stale
-    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v2.npz"
+    # v2: scans of the simulator whose step walls give no returns (4612c34); v3: with the
+    # points outlier removal dropped (``outlier_xyz``, for bolts.bar_count_removed)
+    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v3.npz"
     if f is not None and f.is_file() and sim is None:
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files if k != "gt_json"}
@@ -98,7 +99,8 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
     gts = [dataclasses.replace(g, head=list(np.asarray(g.head) - off), collar=list(np.asarray(g.collar) - off),
                                tip=list(np.asarray(g.tip) - off)) for g in sim.gt.bolts]
     d = {"xyz": ctx.xyz, "curvature": np.asarray(ctx.curvature), "linearity": np.asarray(ctx.linearity),
-         "clean_xyz": ctx.clean_xyz, "clean_class": cls, "clean_bolt": bid, "n_raw": np.array([len(sim.xyz)])}
+         "clean_xyz": ctx.clean_xyz, "clean_class": cls, "clean_bolt": bid, "n_raw": np.array([len(sim.xyz)]),
+         "outlier_xyz": ctx.outlier_xyz}
     if f is not None:
         from compute.atomic import atomic_path
 
@@ -119,7 +121,8 @@ def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None, cache=None) -
 
     d = prepared_scan(seed, kind, cache, sim)
     cls, bid = d["clean_class"], d["clean_bolt"]
-    _, rois = candidates_and_rois(d["xyz"], d["curvature"], d["clean_xyz"], bolts_cfg, d["linearity"])
+    _, rois = candidates_and_rois(d["xyz"], d["curvature"], d["clean_xyz"], bolts_cfg, d["linearity"],
+                                  d["outlier_xyz"])
     return ScanRois(seed, rois, cls[rois.pool_idx], bid[rois.pool_idx], d["gt_bolts"], int(d["n_raw"][0]),
                     d["xyz"], d["curvature"], d["linearity"], d["clean_xyz"], cls, bid)
 

@@ -118,9 +118,7 @@ def candidate_key(bcfg) -> str:
 
     fields = ["prefilter", "curvature_percentile", "linearity_percentile", "roi_radius_m",
               "roi_feature_radius_m", "min_component_points", "candidate_link_m", "roi_spacing_m"]
-    # bar_count_removed is left out: the cached prepared scans hold no removed points, so it
-    # does not change the ROIs cut from them (add it when they do)
-    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_") and k != "bar_count_removed")
+    fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("bar_"))
     if getattr(bcfg, "protrusion", False):  # off: the same ROIs, and key, as before the option existed
         fields += sorted(k for k in bcfg.__dataclass_fields__ if k.startswith("protrusion"))
     text = ",".join(f"{k}={getattr(bcfg, k)!r}" for k in fields)
@@ -131,7 +129,7 @@ def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
     """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
     import numpy as np
 
-    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v5.npz"  # v5: cut from prepared_v2 scans
+    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v6.npz"  # v6: cut from prepared_v3 scans
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files}

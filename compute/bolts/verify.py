@@ -134,7 +134,7 @@ def seed_rows(seed: int, cache: Path, bcfg) -> tuple[np.ndarray, np.ndarray]:
 
     d = prepared_scan(seed, "train", cache)
     cfg = dataclasses.replace(bcfg, verifier=False, min_bolt_score=0.0, protrusion_min_bolt_score=0.0)
-    det = detect(d["xyz"], d["curvature"], d["clean_xyz"], cfg, linearity=d["linearity"])
+    det = detect(d["xyz"], d["curvature"], d["clean_xyz"], cfg, linearity=d["linearity"], removed_xyz=d["outlier_xyz"])
     y = np.zeros(len(det.bolts), bool)
     for _, j in match_bolts(d["gt_bolts"], det.bolts, ScoreConfig().bolt_max_dist_m)[0]:
         y[j] = True
