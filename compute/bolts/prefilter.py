@@ -329,7 +329,7 @@ def bar_pieces(xyz: np.ndarray, linearity: np.ndarray, full_xyz: np.ndarray, cfg
         else:  # the plain path, over a KD-tree of full_xyz
             core[todo], shell[todo], caps[todo] = shell_counts(
                 full_tree, full_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
-        if removed_xyz is not None and len(removed_xyz) and getattr(cfg, "bar_count_removed", False):
+        if removed_xyz is not None and len(removed_xyz) and cfg.bar_count_removed:
             more = (shell_counts_grid(removed_xyz, centre[todo], axis[todo], length[todo], cfg.bar_core_m, shell_m, cap_m)
                     if full_tree is None else
                     shell_counts(cKDTree(removed_xyz), removed_xyz, centre[todo], axis[todo], length[todo],
