@@ -173,6 +173,8 @@ class JointPlanesConfig:
     set_max_kappa: float = 100.0  # ... a set's Fisher K there is capped (no tighter than ~6 deg)
     background_share: float = 0.1  # ... initial share of planes belonging to no set
     set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
+    single_joint_share: float = 0.8  # ... a set whose largest joint holds more than this share of its plane area is one joint, not a set (1: off) ...
+    single_joint_merge_deg: float = 30.0  # ... and joins the nearest set within this angle
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
@@ -191,6 +193,10 @@ class JointPlanesConfig:
         _check(0.05 <= self.first_pass_share <= 1, "joint_planes.first_pass_share", self.first_pass_share,
                "0.05..1")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
+        _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
+               "0.3..1 (1: off)")
+        _check(0 <= self.single_joint_merge_deg <= 90, "joint_planes.single_joint_merge_deg",
+               self.single_joint_merge_deg, "0..90 deg")
         _check(self.seam_spacing_factor == 0 or 1 <= self.seam_spacing_factor <= 20,
                "joint_planes.seam_spacing_factor", self.seam_spacing_factor, "0 (off) or 1..20")
         _check(self.parallel_min_points >= 0, "joint_planes.parallel_min_points", self.parallel_min_points, ">= 0")

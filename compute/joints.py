@@ -694,10 +694,33 @@ def relabel_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     return labels, set_means(labels)
 
 
+def largest_joint_share(normals: np.ndarray, centroids: np.ndarray, areas: np.ndarray,
+                        angle_deg: float = 10.0, offset_m: float = 0.1, tilt_deg: float = 1.0,
+                        seeds: int = 64) -> float:
+    """Share of the plane area that lies on one joint, the joint holding most: normals
+    (P, 3) unit, centroids (P, 3) m, areas (P,) m2 of one set's planes. A plane is on the
+    joint of plane i when its normal is within ``angle_deg`` of plane i's and its centroid
+    within offset_m + d sin(tilt_deg) of that plane (d: distance between the centroids, for
+    the fit's tilt far from a fragment). Measured from each of the ``seeds`` largest planes
+    in turn (not by chaining neighbours, which would join parallel joints one spacing apart)."""
+    a = np.asarray(areas, dtype=np.float64)
+    if len(a) == 0 or a.sum() <= 0:
+        return 0.0
+    n, c = np.asarray(normals, dtype=np.float64), np.asarray(centroids, dtype=np.float64)
+    best = 0.0
+    for i in np.argsort(-a)[:seeds]:
+        d = c - c[i]
+        tol = offset_m + np.linalg.norm(d, axis=1) * np.sin(np.radians(tilt_deg))
+        on = (np.abs(d @ n[i]) <= tol) & (np.abs(n @ n[i]) >= np.cos(np.radians(angle_deg)))
+        best = max(best, float(a[on].sum()))
+    return best / float(a.sum())
+
+
 def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
                    iterations: int = 30, background: float = 0.1,
-                   kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0,
+                   centroids: np.ndarray | None = None, single_joint_share: float = 0.8,
+                   single_joint_merge_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -715,9 +738,17 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     merge_spread x (theta_a + theta_b), theta = 81 deg / sqrt(kappa) the angle holding 63 %
     of a Fisher set, are one set whose layers scatter widely (e.g. 75/308 and 60/308 on
     drive 201, one simulated set of K 60): the smaller joins the larger and EM runs again.
+    With ``centroids`` (P, 3) and ``single_joint_share`` < 1, a set one joint makes (one
+    joint holds more than that share of its plane area, ``largest_joint_share``) is no
+    set: a set is a family of parallel joints, and one persistent joint exposed along the
+    drive, fragmented into many planes, otherwise takes a tight set of its own beside the
+    set it belongs to (drive 202: a 12 m2 joint at 26/125 split 38/108 into 26/125 and
+    49/105). After EM its planes join the nearest set within ``single_joint_merge_deg``
+    that is not a lone joint too (none: it stays a set); EM with the two as one component
+    would leave the joint's planes beyond that set's cone.
     Returns (labels (P,): the most likely set, -1 for the background or beyond
     ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight or
-    merged into another).
+    merged into another; a set a lone joint joined has the area-weighted mean of both).
     """
     labels, means = relabel_planes(normals, areas, labels, max_angle_deg, iterations=1)
     k = len(means)
@@ -780,11 +811,24 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     best = np.argmax(logp, axis=1)
     bg = lb > logp.max(axis=1)
     far = c[np.arange(len(n)), best] < np.cos(np.radians(max_angle_deg))
-    out = np.where(bg | far, -1, ids[best])
+    comp = np.where(bg | far, -1, best)  # (P,) component per plane
+    target = np.arange(len(M))  # a lone joint's planes go to the nearest set (not EM again)
+    if centroids is not None and single_joint_share < 1 and len(M) > 1:
+        ang = ori.axial_angle_deg(M[:, None, :], M[None, :, :])
+        np.fill_diagonal(ang, np.inf)
+        lone = np.array([(comp == j).any() and largest_joint_share(
+            n[comp == j], centroids[comp == j], a[comp == j]) > single_joint_share for j in range(len(M))])
+        for j in np.flatnonzero(lone):
+            cand = np.flatnonzero(~lone & (ang[j] < single_joint_merge_deg))
+            if len(cand):
+                target[j] = cand[np.argmin(ang[j, cand])]
+    comp = np.where(comp >= 0, target[np.maximum(comp, 0)], -1)
+    out = np.where(comp >= 0, ids[np.maximum(comp, 0)], -1)
     means = np.full((k, 3), np.nan)
     for j, kk in enumerate(ids):
-        if (out == kk).any():
-            means[kk] = ori.upward(M[j])
+        if (comp == j).any():
+            joined = (target == j).sum() > 1
+            means[kk] = ori.upward(ori.orientation_tensor_mean(n[comp == j], a[comp == j]) if joined else M[j])
     return out, means
 
 
@@ -932,7 +976,9 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         pn = np.array([f.normal for f in fits])
         pa = np.array([f.area for f in fits])
         lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
-                                     cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread)
+                                     cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread,
+                                     np.array([f.centroid for f in fits]), cfg.single_joint_share,
+                                     cfg.single_joint_merge_deg)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans

@@ -363,6 +363,56 @@ def test_mixture_planes_merges_one_widely_scattered_set_but_keeps_distinct_sets(
     assert np.isfinite(split[:, 0]).sum() == 3
 
 
+def _joint_fragments(normal, offset_m, count, rng, kappa=3000.0):
+    """count planes of one joint: centroids on the plane normal.x = offset_m spread over
+    ~30 m, normals within ~1 deg of ``normal`` -> (normals (count, 3), centroids (count, 3))."""
+    m = ori.unit(normal)
+    e1, e2 = ori.plane_basis(m)
+    uv = rng.uniform(-15, 15, (count, 2))
+    return _fisher(m, kappa, count, rng), offset_m * m + uv[:, :1] * e1 + uv[:, 1:] * e2
+
+
+def test_mixture_planes_folds_a_lone_joint_into_the_set_it_belongs_to():
+    """Drive 202's case: a shallow set (joints at 34-50 deg) whose largest exposure is one
+    persistent joint at 27/125 (the others at 40-50 deg), fragmented into many planes, beside a tight set at 64/114.
+    The lone joint is no set: its planes join the shallow set, whose mean is then the
+    area-weighted mean of all its joints; single_joint_share 1 keeps it as a third set."""
+    from compute.joints import largest_joint_share, mixture_planes
+
+    rng = np.random.default_rng(11)
+    parts = []  # (normals, centroids, areas, truth set)
+    for k, (dip, dd) in enumerate([(42, 105), (50, 106), (40, 110), (45, 103)]):  # the shallow set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(dip, dd), 1.45 * k, 8, rng)
+        parts.append((nn, cc, rng.uniform(0.3, 1.2, 8), 0))
+    nn, cc = _joint_fragments(ori.dip_dd_to_normal(27, 125), -3.0, 30, rng)  # the lone joint
+    parts.append((nn, cc, rng.uniform(0.3, 0.9, 30), 0))
+    for k in range(6):  # the tight set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(64 + rng.normal(0, 2), 114 + rng.normal(0, 3)),
+                                  1.05 * k, 10, rng)
+        parts.append((nn, cc, rng.uniform(0.3, 1.2, 10), 1))
+    n = np.concatenate([p[0] for p in parts])
+    c = np.concatenate([p[1] for p in parts])
+    area = np.concatenate([p[2] for p in parts])
+    truth = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
+    lone = np.zeros(len(n), bool)
+    lone[sum(len(p[0]) for p in parts[:4]):sum(len(p[0]) for p in parts[:5])] = True
+    init = _assign_nearest(n, [ori.dip_dd_to_normal(46, 105), ori.dip_dd_to_normal(64, 114),
+                               ori.dip_dd_to_normal(27, 125)])
+    assert (init[lone] == 2).all()  # the pole clustering's three clusters
+    assert largest_joint_share(n[lone], c[lone], area[lone]) > 0.9
+    assert largest_joint_share(n[truth == 1], c[truth == 1], area[truth == 1]) < 0.5  # six joints
+    kw = dict(iterations=30, background=0.05, merge_spread=1.0, centroids=c)
+    _, kept = mixture_planes(n, area, init, 25.0, single_joint_share=1.0, **kw)
+    assert np.isfinite(kept[:, 0]).sum() == 3
+    lab, means = mixture_planes(n, area, init, 25.0, **kw)
+    live = np.flatnonzero(np.isfinite(means[:, 0]))
+    assert len(live) == 2
+    shallow = ori.orientation_tensor_mean(n[truth == 0], area[truth == 0])
+    k = live[np.argmin([ori.axial_angle_deg(means[j], shallow) for j in live])]
+    assert ori.axial_angle_deg(means[k], shallow) < 2.0
+    assert (lab[lone] == k).all() and (lab[truth == 1] != k).mean() > 0.9
+
+
 def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
 
