@@ -135,6 +135,7 @@ class JointSetsConfig:
     cluster_selection: str = "leaf"  # HDBSCAN cluster selection: eom | leaf (eom merged sets on s202, s203)
     assign_angle_deg: float = 15.0  # planar points join the nearest set mean within this
     refine_iterations: int = 2  # re-estimate means from the assigned points this often
+    residual_share: float = 0.5  # then cluster the poles no set took at this x the minimum share (1: off)
     # HDBSCAN never selects the root of its tree, so a single tight pole cluster (a scan of
     # one joint face) gives no cluster: then one set when this share of the normals lies
     # within assign_angle_deg of their mean (curved shotcrete: ~0.2)
@@ -144,6 +145,7 @@ class JointSetsConfig:
         _check(0 <= self.planarity_min < 1, "joint_sets.planarity_min", self.planarity_min, "0..1")
         _check(self.min_cluster_size >= 2, "joint_sets.min_cluster_size", self.min_cluster_size, ">= 2")
         _check(self.min_samples >= 1, "joint_sets.min_samples", self.min_samples, ">= 1")
+        _check(0.05 <= self.residual_share <= 1, "joint_sets.residual_share", self.residual_share, "0.05..1 (1: off)")
         _check(0 < self.single_set_min_share <= 1, "joint_sets.single_set_min_share", self.single_set_min_share,
                "0..1")
 
@@ -175,6 +177,7 @@ class JointPlanesConfig:
     set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
     single_joint_share: float = 0.8  # ... a set whose largest joint holds more than this share of its plane area is one joint, not a set (1: off) ...
     single_joint_merge_deg: float = 30.0  # ... and joins the nearest set within this angle
+    candidate_min_deg: float = 30.0  # a set found only among the poles no set took must end this far from the others (joint_sets.residual_share)
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...

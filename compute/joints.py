@@ -96,11 +96,36 @@ def _merge_means(means: list[np.ndarray], sizes: list[int], angle_deg: float):
     return means, sizes
 
 
-def cluster_poles(normals: np.ndarray, cfg, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _residual_clusters(rest: np.ndarray, n_all: int, n_sub: int, mcs: int, ms: int, cfg, rng) -> np.ndarray:
+    """Means (K, 3) of pole clusters among the normals (R, 3) no set took (none within the
+    assign angle), at ``cfg.residual_share`` of the first clustering's minimum share of all
+    ``n_all`` planar points (``mcs`` of the ``n_sub`` sampled). A set exposed on fewer
+    points than the paper's 3.3 % (drive 205: 75/235, 3 % within 15 deg) is a cluster in
+    what the larger sets left; searching the whole sample at the lower share instead
+    splits the large sets (drives 201, 1082)."""
+    import fast_hdbscan
+
+    if len(rest) == 0:
+        return np.zeros((0, 3))
+    sub = rest if len(rest) <= cfg.max_cluster_points else rest[rng.choice(len(rest), cfg.max_cluster_points,
+                                                                            replace=False)]
+    scale = len(sub) / n_sub * n_all / len(rest)  # sample points of the residual per point of the first sample
+    mcs_r = max(cfg.min_cluster_floor, int(round(cfg.residual_share * mcs * scale)))
+    ms_r = min(max(5, int(round(ms * scale))), mcs_r)
+    if len(sub) < max(2 * ms_r, mcs_r):
+        return np.zeros((0, 3))
+    lab = fast_hdbscan.HDBSCAN(min_cluster_size=mcs_r, min_samples=ms_r,
+                               cluster_selection_method=cfg.cluster_selection).fit_predict(axial_embedding(sub))
+    out = [ori.orientation_tensor_mean(sub[lab == k]) for k in range(lab.max() + 1) if (lab == k).sum() >= 3]
+    return np.array(out).reshape(-1, 3)
+
+
+def cluster_poles(normals: np.ndarray, cfg, seed: int = 0, return_residual: bool = False):
     """Joint sets from unit normals (N, 3) of planar points.
 
     Returns (means (K, 3) upward unit, labels (N,) int32 in 0..K-1 or -1), sets ordered by
-    size. HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals;
+    size; with ``return_residual`` also (K,) bool: the set came from the second clustering
+    of the poles no set took (``_residual_clusters``), a candidate the plane stage tests. HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals;
     where it finds no cluster, all of them form one set if ``cfg.single_set_min_share`` of
     them lie within ``cfg.assign_angle_deg`` of their mean (a scan of a single joint face).
     """
@@ -112,7 +137,8 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0) -> tuple[np.ndarray, 
     sub = n if N <= cfg.max_cluster_points else n[rng.choice(N, cfg.max_cluster_points, replace=False)]
     mcs, ms = scaled_cluster_params(len(sub), cfg)
     if len(sub) < max(2 * ms, mcs):
-        return np.zeros((0, 3)), np.full(N, -1, dtype=np.int32)
+        none = np.zeros((0, 3)), np.full(N, -1, dtype=np.int32)
+        return (*none, np.zeros(0, bool)) if return_residual else none
     lab = fast_hdbscan.HDBSCAN(min_cluster_size=mcs, min_samples=ms,
                                cluster_selection_method=cfg.cluster_selection).fit_predict(axial_embedding(sub))
     means, sizes = [], []
@@ -136,12 +162,26 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0) -> tuple[np.ndarray, 
         M, _ = _merge_means(list(M), [int((labels == k).sum()) for k in keep], cfg.merge_angle_deg)
         M = np.array(M).reshape(-1, 3)
     labels = _assign(n, M, cfg.assign_angle_deg)
+    first = len(M)
+    if cfg.residual_share < 1 and len(M):
+        extra = _residual_clusters(n[labels < 0], N, len(sub), mcs, ms, cfg, rng)
+        cos_a = np.cos(np.radians(cfg.assign_angle_deg))
+        for _ in range(3 if len(extra) else 0):  # to the density peak: the residual lacks the
+            extra = np.array([ori.orientation_tensor_mean(n[np.abs(n @ m) >= cos_a])  # sets' cores
+                              if (np.abs(n @ m) >= cos_a).sum() >= 3 else m for m in extra])
+        if len(extra):  # a cluster within twice the assign angle of a set is that set's tail
+            extra = extra[ori.axial_angle_deg(extra[:, None, :], M[None, :, :]).min(axis=1)
+                          >= 2 * cfg.assign_angle_deg]
+        if len(extra):
+            M = np.concatenate([M, extra])
+            labels = _assign(n, M, cfg.assign_angle_deg)
     counts = np.bincount(labels[labels >= 0], minlength=len(M))
     order = np.argsort(-counts, kind="stable")
     order = order[counts[order] >= mcs // 2] if len(order) else order
     remap = np.full(len(M) + 1, -1, dtype=np.int32)
     remap[order] = np.arange(len(order), dtype=np.int32)
-    return ori.upward(M[order]).reshape(-1, 3), remap[labels]
+    out = ori.upward(M[order]).reshape(-1, 3), remap[labels]
+    return (*out, order >= first) if return_residual else out
 
 
 def make_set(k: int, normals: np.ndarray, mean: np.ndarray | None = None, fisher_sample: int = 200_000):
@@ -166,7 +206,8 @@ def sets_stage(ctx, cfg) -> None:
         raise InputError("joint sets need point features (the features stage did not run)")
     planar = np.flatnonzero(ctx.planarity > cfg.planarity_min)
     ctx.progress("joint_sets", 0.1, f"clustering poles of {len(planar):,} planar points")
-    means, lab = cluster_poles(ctx.normals[planar], cfg)
+    means, lab, residual = cluster_poles(ctx.normals[planar], cfg, return_residual=True)
+    ctx.extra["residual_sets"] = residual  # (K,) bool, the plane stage's candidates
     ctx.check_cancel()
     set_id = np.full(len(ctx.xyz), -1, dtype=np.int32)
     set_id[planar] = lab
@@ -720,7 +761,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
                    iterations: int = 30, background: float = 0.1,
                    kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0,
                    centroids: np.ndarray | None = None, single_joint_share: float = 0.8,
-                   single_joint_merge_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+                   single_joint_merge_deg: float = 30.0, tentative: np.ndarray | None = None,
+                   tentative_min_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -745,7 +787,11 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     set it belongs to (drive 202: a 12 m2 joint at 26/125 split 38/108 into 26/125 and
     49/105). After EM its planes join the nearest set within ``single_joint_merge_deg``
     that is not a lone joint too (none: it stays a set); EM with the two as one component
-    would leave the joint's planes beyond that set's cone.
+    would leave the joint's planes beyond that set's cone. ``tentative`` (K,) bool marks
+    the sets found only among the poles no other set took (``cluster_poles``): one whose
+    mean ends within ``tentative_min_deg`` of a set that is not tentative took that set's
+    planes (drive 1082: a sub-horizontal candidate from the crown's broken rock ended at
+    22/129, beside the 32/108 set) and its planes join that set likewise.
     Returns (labels (P,): the most likely set, -1 for the background or beyond
     ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight or
     merged into another; a set a lone joint joined has the area-weighted mean of both).
@@ -812,14 +858,18 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     bg = lb > logp.max(axis=1)
     far = c[np.arange(len(n)), best] < np.cos(np.radians(max_angle_deg))
     comp = np.where(bg | far, -1, best)  # (P,) component per plane
-    target = np.arange(len(M))  # a lone joint's planes go to the nearest set (not EM again)
-    if centroids is not None and single_joint_share < 1 and len(M) > 1:
+    target = np.arange(len(M))  # planes of a lone joint or a drifted candidate go to the
+    if len(M) > 1:  # nearest set (not EM again)
         ang = ori.axial_angle_deg(M[:, None, :], M[None, :, :])
         np.fill_diagonal(ang, np.inf)
-        lone = np.array([(comp == j).any() and largest_joint_share(
-            n[comp == j], centroids[comp == j], a[comp == j]) > single_joint_share for j in range(len(M))])
-        for j in np.flatnonzero(lone):
-            cand = np.flatnonzero(~lone & (ang[j] < single_joint_merge_deg))
+        lone = np.zeros(len(M), bool)
+        if centroids is not None and single_joint_share < 1:
+            lone = np.array([(comp == j).any() and largest_joint_share(
+                n[comp == j], centroids[comp == j], a[comp == j]) > single_joint_share for j in range(len(M))])
+        tent = np.zeros(len(M), bool) if tentative is None else np.asarray(tentative, bool)[ids]
+        for j in range(len(M)):
+            cand = np.flatnonzero(~lone & ~tent & (ang[j] < (single_joint_merge_deg if lone[j] else
+                                                             tentative_min_deg if tent[j] else -1)))
             if len(cand):
                 target[j] = cand[np.argmin(ang[j, cand])]
     comp = np.where(comp >= 0, target[np.maximum(comp, 0)], -1)
@@ -944,6 +994,9 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
     planar too, and the cones about them cut off part of a set). Sets run in ``pool``."""
     xyz, nsets = ctx.xyz, len(means)
     passes = max(1, cfg.passes)
+    tentative = ctx.extra.get("residual_sets")
+    if tentative is not None and len(tentative) != nsets:
+        tentative = None
     f_idx = np.flatnonzero(flat)
     for it in range(passes):
         grown = np.full(len(xyz), -1, dtype=np.int32)
@@ -978,7 +1031,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
                                      cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread,
                                      np.array([f.centroid for f in fits]), cfg.single_joint_share,
-                                     cfg.single_joint_merge_deg)
+                                     cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans

@@ -96,6 +96,26 @@ def test_paper_fabric_sets_from_normals():
         assert ori.axial_angle_deg(means, ori.dip_dd_to_normal(d, a)).min() < 1.5
 
 
+def test_a_set_on_few_poles_is_found_among_those_no_set_took():
+    """Five large sets and one exposed on 2.3 % of the poles (below the paper's 3.3 %
+    share, as 75/235 on drive 205): the first clustering misses it, the second one over
+    the poles no set took finds it; residual_share 1 leaves it out."""
+    rng = np.random.default_rng(5)
+    big = [(d, a) for d, a in PAPER if (d, a) != (75, 235)]
+    normals = np.concatenate([_fisher(ori.dip_dd_to_normal(d, a), 80, 5000, rng) for d, a in big]
+                             + [_fisher(ori.dip_dd_to_normal(75, 235), 80, 600, rng)])
+    small = ori.dip_dd_to_normal(75, 235)
+    off, _ = cluster_poles(normals, JointSetsConfig(residual_share=1.0))
+    assert len(off) == 5 and ori.axial_angle_deg(off, small).min() > 20
+    means, lab = cluster_poles(normals, JointSetsConfig())
+    assert len(means) == 6
+    k = int(np.argmin(ori.axial_angle_deg(means, small)))
+    assert ori.axial_angle_deg(means[k], small) < 2.0
+    assert (lab[-600:] == k).mean() > 0.85
+    for d, a in big:
+        assert ori.axial_angle_deg(means, ori.dip_dd_to_normal(d, a)).min() < 1.5
+
+
 def test_outline_concave_and_convex():
     rng = np.random.default_rng(0)
     uv = rng.uniform(0, 1, (6000, 2))
@@ -411,6 +431,29 @@ def test_mixture_planes_folds_a_lone_joint_into_the_set_it_belongs_to():
     k = live[np.argmin([ori.axial_angle_deg(means[j], shallow) for j in live])]
     assert ori.axial_angle_deg(means[k], shallow) < 2.0
     assert (lab[lone] == k).all() and (lab[truth == 1] != k).mean() > 0.9
+
+
+def test_mixture_planes_folds_a_candidate_set_that_drifted_onto_another_set():
+    """A candidate from the second pole clustering (``tentative``) that EM pulls within
+    30 deg of a set took that set's shallow planes (drive 1082): its planes join the set
+    again, which keeps its mean; without the mark the split stays."""
+    from compute.joints import mixture_planes
+
+    rng = np.random.default_rng(3)
+    na = _fisher(ori.dip_dd_to_normal(32, 108), 60.0, 150, rng)
+    nb = _fisher(ori.dip_dd_to_normal(66, 114), 60.0, 150, rng)
+    n = np.concatenate([na, nb])
+    area = rng.uniform(0.2, 1.5, len(n))
+    dip = np.array([ori.normal_to_dip_dd(v)[0] for v in na])
+    init = np.concatenate([np.where(dip < 28, 2, 0), np.full(len(nb), 1)])  # set 2: the candidate
+    truth = ori.orientation_tensor_mean(na, area[:len(na)])
+    kw = dict(iterations=30, background=0.05, merge_spread=0.0)
+    _, split = mixture_planes(n, area, init, 25.0, **kw)
+    assert np.isfinite(split[:, 0]).sum() == 3
+    lab, means = mixture_planes(n, area, init, 25.0, tentative=np.array([False, False, True]), **kw)
+    assert np.isfinite(means[:, 0]).sum() == 2 and np.isnan(means[2, 0])
+    assert ori.axial_angle_deg(means[0], truth) < 1.5
+    assert (lab[:len(na)] == 0).mean() > 0.9
 
 
 def _assign_nearest(n, means):
