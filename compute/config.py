@@ -180,6 +180,10 @@ class JointPlanesConfig:
     candidate_min_deg: float = 30.0  # a set found only among the poles no set took must end this far from the others (joint_sets.residual_share)
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
+    surface_patch_share: float = 0.3  # ... and at most this share of its planes may be small patches along the excavation surface (1: off) ...
+    surface_patch_area_m2: float = 0.15  # ... patch: a plane under this area ...
+    surface_patch_angle_deg: float = 8.0  # ... within this of the excavation surface's normal ...
+    surface_scale_m: float = 1.0  # ... taken over the points within this of its centroid
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
@@ -196,6 +200,9 @@ class JointPlanesConfig:
         _check(0.05 <= self.first_pass_share <= 1, "joint_planes.first_pass_share", self.first_pass_share,
                "0.05..1")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
+        _check(0 < self.surface_patch_share <= 1, "joint_planes.surface_patch_share", self.surface_patch_share,
+               "0..1 (1: off)")
+        _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")
         _check(0 <= self.single_joint_merge_deg <= 90, "joint_planes.single_joint_merge_deg",

@@ -757,6 +757,38 @@ def largest_joint_share(normals: np.ndarray, centroids: np.ndarray, areas: np.nd
     return best / float(a.sum())
 
 
+def surface_patch_share(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray,
+                        labels: np.ndarray, nsets: int, max_area_m2: float = 0.15, angle_deg: float = 8.0,
+                        scale_m: float = 1.0, sample_share: float = 0.1, seed: int = 0) -> np.ndarray:
+    """(K,) share of each set's planes that are small patches along the excavation surface.
+
+    xyz (N, 3) processed cloud; centroids, normals (P, 3), areas (P,) m2 and labels (P,)
+    set per plane (-1 none). A plane under ``max_area_m2`` whose normal lies within
+    ``angle_deg`` of the excavation surface's normal at its centroid (smallest principal
+    axis of a seeded ``sample_share`` of the points within ``scale_m``) is such a patch:
+    flat bits of broken rock on a smooth-blasted wall or the face. Joints cut the
+    excavation at any angle; where one makes the surface itself it is a large face."""
+    from scipy.spatial import cKDTree
+
+    labels = np.asarray(labels)
+    small = np.flatnonzero((np.asarray(areas) < max_area_m2) & (labels >= 0))
+    flagged = np.zeros(len(labels), bool)
+    if len(small):
+        rng = np.random.default_rng(seed)
+        sub = xyz[rng.random(len(xyz)) < sample_share]
+        tree = cKDTree(sub)
+        cos_a = np.cos(np.radians(angle_deg))
+        for i, nb in zip(small, tree.query_ball_point(np.asarray(centroids)[small], scale_m)):
+            if len(nb) < 10:
+                continue
+            q = sub[nb] - sub[nb].mean(axis=0)
+            surf = np.linalg.eigh(q.T @ q)[1][:, 0]
+            flagged[i] = abs(float(surf @ normals[i])) >= cos_a
+    count = np.bincount(labels[labels >= 0], minlength=nsets)[:nsets]
+    hits = np.bincount(labels[flagged], minlength=nsets)[:nsets]
+    return np.where(count > 0, hits / np.maximum(count, 1), 0.0)
+
+
 def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
                    iterations: int = 30, background: float = 0.1,
                    kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0,
@@ -1042,8 +1074,9 @@ def planes_stage(ctx, cfg) -> None:
     """Joint planes per set: ctx.plane_id (N,), result.planes; set plane_count, spacing_m,
     persistence_m, plane_fisher_k, plane_alpha95_deg. Sets are re-estimated from their
     planes (``mixture_planes``); sets without planes, or whose planes cover less than
-    cfg.min_set_area_share of all plane area, are dropped (and the rest renumbered by
-    plane area)."""
+    cfg.min_set_area_share of all plane area, or more than cfg.surface_patch_share of
+    whose planes are small patches along the excavation surface (``surface_patch_share``),
+    are dropped (and the rest renumbered by plane area)."""
     from compute.errors import InputError
     from compute.model import Plane
 
@@ -1070,6 +1103,13 @@ def planes_stage(ctx, cfg) -> None:
     keep = [k for k in np.argsort(-area, kind="stable")
             if area[k] > 0 and area[k] >= cfg.min_set_area_share * total
             and largest[k] >= cfg.min_set_plane_area_m2]
+    patches = []
+    if fits and cfg.surface_patch_share < 1 and keep:
+        share = surface_patch_share(xyz, np.array([f.centroid for f in fits]), np.array([f.normal for f in fits]),
+                                    pa, lab, nsets, cfg.surface_patch_area_m2, cfg.surface_patch_angle_deg,
+                                    cfg.surface_scale_m)
+        patches = [k for k in keep if share[k] > cfg.surface_patch_share]
+        keep = [k for k in keep if k not in patches]
     plane_id = np.full(len(xyz), -1, dtype=np.int32)
     new_set_id = np.full(len(xyz), -1, dtype=np.int32)
     sets, planes = [], []
@@ -1095,7 +1135,13 @@ def planes_stage(ctx, cfg) -> None:
         js.spacing_m = set_spacing(np.array(js.normal), np.array([f.centroid for f in mine]))
         js.persistence_m = round(float(np.mean([f.extent for f in mine])), 3)
         sets.append(js)
-    dropped = nsets - len(sets)
+    for k in patches:
+        dip, dd = ori.normal_to_dip_dd(pmeans[k])
+        ctx.result.messages.append(
+            f"pole cluster {float(dip):.0f}/{float(dd):03.0f} dropped: over {cfg.surface_patch_share:.0%} of its "
+            f"planes are patches under {cfg.surface_patch_area_m2} m2 along the excavation surface (wall or face "
+            f"texture, not a joint set)")
+    dropped = nsets - len(sets) - len(patches)
     if dropped:
         ctx.result.messages.append(
             f"{dropped} pole cluster(s) dropped: no joint plane of at least {min_pts} points, or "

@@ -456,6 +456,25 @@ def test_mixture_planes_folds_a_candidate_set_that_drifted_onto_another_set():
     assert (lab[:len(na)] == 0).mean() > 0.9
 
 
+def test_surface_patch_share_flags_small_planes_along_the_wall_only():
+    """A smooth-blasted wall (x = 0, 10 x 3 m) with small flat bits along it (set 0), small
+    joints cutting it at 40 deg (set 1) and one large face along it (set 2): only set 0's
+    planes are wall texture."""
+    from compute.joints import surface_patch_share
+
+    rng = np.random.default_rng(2)
+    y, z = np.meshgrid(np.arange(0, 10, 0.02), np.arange(0, 3, 0.02))
+    wall = np.c_[rng.normal(0, 0.005, y.size), y.ravel(), z.ravel()]
+    cen = np.c_[np.zeros(12), rng.uniform(1, 9, 12), rng.uniform(0.5, 2.5, 12)]
+    wall_n, oblique = np.array([1.0, 0, 0]), ori.unit(np.array([np.cos(np.radians(40)), np.sin(np.radians(40)), 0]))
+    normals = np.array([ori.unit(wall_n + rng.normal(0, 0.03, 3)) for _ in range(5)]
+                       + [ori.unit(oblique + rng.normal(0, 0.03, 3)) for _ in range(5)] + [wall_n, wall_n])
+    areas = np.r_[rng.uniform(0.05, 0.12, 10), 0.9, 1.2]
+    labels = np.r_[np.zeros(5), np.ones(5), 2, 2].astype(int)
+    share = surface_patch_share(wall, cen, normals, areas, labels, 3)
+    assert share[0] == 1.0 and share[1] == 0.0 and share[2] == 0.0
+
+
 def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
 
