@@ -757,22 +757,21 @@ def largest_joint_share(normals: np.ndarray, centroids: np.ndarray, areas: np.nd
     return best / float(a.sum())
 
 
-def surface_patch_share(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray,
-                        labels: np.ndarray, nsets: int, max_area_m2: float = 0.15, angle_deg: float = 8.0,
-                        scale_m: float = 1.0, sample_share: float = 0.1, seed: int = 0) -> np.ndarray:
-    """(K,) share of each set's planes that are small patches along the excavation surface.
+def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray,
+                    max_area_m2: float = 0.15, angle_deg: float = 8.0, scale_m: float = 1.0,
+                    sample_share: float = 0.1, seed: int = 0) -> np.ndarray:
+    """(P,) bool: the planes that are small patches along the excavation surface.
 
-    xyz (N, 3) processed cloud; centroids, normals (P, 3), areas (P,) m2 and labels (P,)
-    set per plane (-1 none). A plane under ``max_area_m2`` whose normal lies within
-    ``angle_deg`` of the excavation surface's normal at its centroid (smallest principal
-    axis of a seeded ``sample_share`` of the points within ``scale_m``) is such a patch:
-    flat bits of broken rock on a smooth-blasted wall or the face. Joints cut the
-    excavation at any angle; where one makes the surface itself it is a large face."""
+    xyz (N, 3) processed cloud; centroids, normals (P, 3), areas (P,) m2. A plane under
+    ``max_area_m2`` whose normal lies within ``angle_deg`` of the excavation surface's
+    normal at its centroid (smallest principal axis of a seeded ``sample_share`` of the
+    points within ``scale_m``) is such a patch: flat bits of broken rock on a
+    smooth-blasted wall or the face. Joints cut the excavation at any angle; where one
+    makes the surface itself it is a large face."""
     from scipy.spatial import cKDTree
 
-    labels = np.asarray(labels)
-    small = np.flatnonzero((np.asarray(areas) < max_area_m2) & (labels >= 0))
-    flagged = np.zeros(len(labels), bool)
+    small = np.flatnonzero(np.asarray(areas) < max_area_m2)
+    flagged = np.zeros(len(areas), bool)
     if len(small):
         rng = np.random.default_rng(seed)
         sub = xyz[rng.random(len(xyz)) < sample_share]
@@ -784,8 +783,16 @@ def surface_patch_share(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndar
             q = sub[nb] - sub[nb].mean(axis=0)
             surf = np.linalg.eigh(q.T @ q)[1][:, 0]
             flagged[i] = abs(float(surf @ normals[i])) >= cos_a
-    count = np.bincount(labels[labels >= 0], minlength=nsets)[:nsets]
-    hits = np.bincount(labels[flagged], minlength=nsets)[:nsets]
+    return flagged
+
+
+def surface_patch_share(patch: np.ndarray, labels: np.ndarray, nsets: int) -> np.ndarray:
+    """(K,) share of each set's planes that are ``surface_patches`` (patch (P,) bool,
+    labels (P,) set per plane, -1 none)."""
+    labels = np.asarray(labels)
+    on = labels >= 0
+    count = np.bincount(labels[on], minlength=nsets)[:nsets]
+    hits = np.bincount(labels[on & patch], minlength=nsets)[:nsets]
     return np.where(count > 0, hits / np.maximum(count, 1), 0.0)
 
 
@@ -1017,6 +1024,12 @@ def _members(label: np.ndarray, keys: np.ndarray) -> dict[int, np.ndarray]:
     return {int(k): order[a:b] for k, a, b in zip(keys, lo, hi)}
 
 
+def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg) -> np.ndarray:
+    """``surface_patches`` of the fitted planes with cfg's options -> (P,) bool."""
+    return surface_patches(xyz, np.array([f.centroid for f in fits]), np.array([f.normal for f in fits]), areas,
+                           cfg.surface_patch_area_m2, cfg.surface_patch_angle_deg, cfg.surface_scale_m)
+
+
 def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
     """The plane extraction passes of ``planes_stage`` -> (fits, set label per fit (P,),
     fit areas (P,), set means from the planes (K, 3), NaN for a set without planes).
@@ -1105,9 +1118,7 @@ def planes_stage(ctx, cfg) -> None:
             and largest[k] >= cfg.min_set_plane_area_m2]
     patches = []
     if fits and cfg.surface_patch_share < 1 and keep:
-        share = surface_patch_share(xyz, np.array([f.centroid for f in fits]), np.array([f.normal for f in fits]),
-                                    pa, lab, nsets, cfg.surface_patch_area_m2, cfg.surface_patch_angle_deg,
-                                    cfg.surface_scale_m)
+        share = surface_patch_share(_patches(xyz, fits, pa, cfg), lab, nsets)
         patches = [k for k in keep if share[k] > cfg.surface_patch_share]
         keep = [k for k in keep if k not in patches]
     plane_id = np.full(len(xyz), -1, dtype=np.int32)

@@ -460,7 +460,7 @@ def test_surface_patch_share_flags_small_planes_along_the_wall_only():
     """A smooth-blasted wall (x = 0, 10 x 3 m) with small flat bits along it (set 0), small
     joints cutting it at 40 deg (set 1) and one large face along it (set 2): only set 0's
     planes are wall texture."""
-    from compute.joints import surface_patch_share
+    from compute.joints import surface_patch_share, surface_patches
 
     rng = np.random.default_rng(2)
     y, z = np.meshgrid(np.arange(0, 10, 0.02), np.arange(0, 3, 0.02))
@@ -471,7 +471,7 @@ def test_surface_patch_share_flags_small_planes_along_the_wall_only():
                        + [ori.unit(oblique + rng.normal(0, 0.03, 3)) for _ in range(5)] + [wall_n, wall_n])
     areas = np.r_[rng.uniform(0.05, 0.12, 10), 0.9, 1.2]
     labels = np.r_[np.zeros(5), np.ones(5), 2, 2].astype(int)
-    share = surface_patch_share(wall, cen, normals, areas, labels, 3)
+    share = surface_patch_share(surface_patches(wall, cen, normals, areas), labels, 3)
     assert share[0] == 1.0 and share[1] == 0.0 and share[2] == 0.0
 
 
