@@ -125,8 +125,9 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0, return_residual: bool
 
     Returns (means (K, 3) upward unit, labels (N,) int32 in 0..K-1 or -1), sets ordered by
     size; with ``return_residual`` also (K,) bool: the set came from the second clustering
-    of the poles no set took (``_residual_clusters``), a candidate the plane stage tests. HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals;
-    where it finds no cluster, all of them form one set if ``cfg.single_set_min_share`` of
+    of the poles no set took (``_residual_clusters``), a candidate the plane stage tests.
+    HDBSCAN runs on at most ``cfg.max_cluster_points`` randomly sampled normals; where it
+    finds no cluster, all of them form one set if ``cfg.single_set_min_share`` of
     them lie within ``cfg.assign_angle_deg`` of their mean (a scan of a single joint face).
     """
     import fast_hdbscan
