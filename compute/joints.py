@@ -167,9 +167,9 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0, return_residual: bool
     if cfg.residual_share < 1 and len(M):
         extra = _residual_clusters(n[labels < 0], N, len(sub), mcs, ms, cfg, rng)
         cos_a = np.cos(np.radians(cfg.assign_angle_deg))
-        for _ in range(3 if len(extra) else 0):  # to the density peak: the residual lacks the
-            extra = np.array([ori.orientation_tensor_mean(n[np.abs(n @ m) >= cos_a])  # sets' cores
-                              if (np.abs(n @ m) >= cos_a).sum() >= 3 else m for m in extra])
+        for _ in range(3 if len(extra) else 0):  # to the density peak: the residual lacks the sets' cores
+            near = [n[np.abs(n @ m) >= cos_a] for m in extra]
+            extra = np.array([ori.orientation_tensor_mean(q) if len(q) >= 3 else m for q, m in zip(near, extra)])
         if len(extra):  # a cluster within twice the assign angle of a set is that set's tail
             extra = extra[ori.axial_angle_deg(extra[:, None, :], M[None, :, :]).min(axis=1)
                           >= 2 * cfg.assign_angle_deg]
@@ -904,12 +904,13 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
         np.fill_diagonal(ang, np.inf)
         lone = np.zeros(len(M), bool)
         if centroids is not None and single_joint_share < 1:
-            lone = np.array([(comp == j).any() and largest_joint_share(
-                n[comp == j], centroids[comp == j], a[comp == j]) > single_joint_share for j in range(len(M))])
+            for j in range(len(M)):
+                m = comp == j
+                lone[j] = m.any() and largest_joint_share(n[m], centroids[m], a[m]) > single_joint_share
         tent = np.zeros(len(M), bool) if tentative is None else np.asarray(tentative, bool)[ids]
-        for j in range(len(M)):
-            cand = np.flatnonzero(~lone & ~tent & (ang[j] < (single_joint_merge_deg if lone[j] else
-                                                             tentative_min_deg if tent[j] else -1)))
+        reach = np.where(lone, single_joint_merge_deg, np.where(tent, tentative_min_deg, -1.0))  # (K,) deg
+        for j in np.flatnonzero(reach > 0):
+            cand = np.flatnonzero(~lone & ~tent & (ang[j] < reach[j]))
             if len(cand):
                 target[j] = cand[np.argmin(ang[j, cand])]
     comp = np.where(comp >= 0, target[np.maximum(comp, 0)], -1)

@@ -432,6 +432,7 @@ def main(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     seeds, val_seeds = _seeds(args.seeds), _seeds(args.val_seeds)
+    thin = _thin(args)  # a bad --thin-keep fails now, before minutes of data loading
     from compute.bolts.evaluate import EVAL_SEEDS
 
     clash = (set(seeds) | set(val_seeds)) & set(EVAL_SEEDS)
@@ -478,7 +479,7 @@ def main(args: argparse.Namespace) -> int:
             "hard_min_points": args.hard_min_points if args.hard_neg_ratio > 0 else None,
             "hard_pos_ratio": args.hard_pos_ratio,
             "hard_pos_recall": args.hard_pos_recall if args.hard_pos_ratio > 0 else None, **mine_stats,
-            "thin": list(_thin(args)) if _thin(args) else None,
+            "thin": list(thin) if thin else None,
             "candidate_key": candidate_key(bcfg),
         }
 
@@ -490,7 +491,7 @@ def main(args: argparse.Namespace) -> int:
                             log=lambda m: print(m, flush=True), on_epoch=checkpoint, init=args.init,
                             hard_neg_ratio=args.hard_neg_ratio, hard_min_points=args.hard_min_points,
                             stats=mine_stats, hard_pos_ratio=args.hard_pos_ratio,
-                            hard_pos_recall=args.hard_pos_recall, thin=_thin(args))
+                            hard_pos_recall=args.hard_pos_recall, thin=thin)
     t_train = time.perf_counter() - t1
     meta = meta_of(hist, pw)
     save_model(model, args.out, meta)
