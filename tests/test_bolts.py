@@ -184,8 +184,8 @@ def test_prefilter_counts_the_points_outlier_removal_dropped():
     got = bar_pieces(cent, lin, full, cfg, removed_xyz=removed)
     kept = got.centre[got.keep]
     assert len(kept) == 1 and np.linalg.norm(kept[0, :2] - [0.3, 0.6]) < 0.03
-    both = bar_pieces(cent, lin, np.concatenate([full, removed]), cfg)
     whole = np.concatenate([full, removed])
+    both = bar_pieces(cent, lin, whole, cfg)
     tree = bar_pieces(cent, lin, full, cfg, full_tree=cKDTree(full), removed_xyz=removed)
     for a in (both, tree):
         for k in ("core", "shell", "caps", "keep"):
