@@ -122,11 +122,29 @@ def wrap180(deg: float) -> float:
     return (deg + 180.0) % 360.0 - 180.0
 
 
-def score_sets(gt_sets, sets, cfg: ScoreConfig) -> dict:
-    """Match predicted joint sets to GT sets one-to-one by axial angle between normals."""
+def scanned_set_normals(gt_sets, gt_faces) -> list:
+    """Per GT set: the area-weighted orientation-tensor mean (3,) of its GT faces that the
+    scanner hit (``point_count`` > 0), or None when it hit none. A GT set's own orientation
+    averages every face the simulator generated, the unseen ones too; for a widely spread
+    sub-vertical set the two can differ by a few degrees."""
+    from compute.orientation import orientation_tensor_mean
+
+    out = []
+    for st in gt_sets:
+        fs = [f for f in gt_faces if f.set_id == st.id and (f.point_count or 0) > 0]
+        out.append(orientation_tensor_mean(_vecs(fs, "normal"), np.asarray([f.area_m2 for f in fs], float))
+                   if fs else None)
+    return out
+
+
+def score_sets(gt_sets, sets, cfg: ScoreConfig, gt_faces=None) -> dict:
+    """Match predicted joint sets to GT sets one-to-one by axial angle between normals; with
+    ``gt_faces`` also each match's angle to the mean of its set's scanned faces
+    (``scanned_set_normals``), as a diagnostic beside the scored angle."""
     from compute.orientation import axial_angle_deg, normal_to_dip_dd
 
     g, p = _vecs(gt_sets, "normal"), _vecs(sets, "normal")
+    seen = scanned_set_normals(gt_sets, gt_faces) if gt_faces is not None else [None] * len(gt_sets)
     ang = axial_angle_deg(g[:, None, :], p[None, :, :]) if len(g) and len(p) else np.zeros((len(g), len(p)))
     pairs = match_one_to_one(ang, cfg.set_max_angle_deg)
     per_set = []
@@ -141,6 +159,7 @@ def score_sets(gt_sets, sets, cfg: ScoreConfig) -> dict:
             "angle_deg": float(ang[i, j]),
             "ddip_deg": pdip - gdip,
             "ddd_deg": wrap180(pdd - gdd) if dd_ok else None,
+            "angle_to_scanned_deg": None if seen[i] is None else float(axial_angle_deg(seen[i], p[j])),
         })
     matched_g, matched_p = {i for i, _ in pairs}, {j for _, j in pairs}
     dds = [abs(m["ddd_deg"]) for m in per_set if m["ddd_deg"] is not None]
@@ -153,6 +172,8 @@ def score_sets(gt_sets, sets, cfg: ScoreConfig) -> dict:
         "mean_abs_ddip_deg": _stats(abs(m["ddip_deg"]) for m in per_set)["mean"],
         "mean_abs_ddd_deg": _stats(dds)["mean"],
         "mean_angle_deg": _stats(m["angle_deg"] for m in per_set)["mean"],
+        "mean_angle_to_scanned_deg": _stats(m["angle_to_scanned_deg"] for m in per_set
+                                            if m["angle_to_scanned_deg"] is not None)["mean"],
         "dd_not_scored_gt_ids": [m["gt_id"] for m in per_set if m["ddd_deg"] is None],
         "matches": per_set,
     }
@@ -337,7 +358,7 @@ def score(gt, result, gt_points=None, gt_labels=None, points=None, cfg: ScoreCon
     points = points if points is not None else getattr(result, "points", None)
     raw = raw if raw is not None else _raw_index(gt_points, gt_labels)
     out: dict[str, Any] = {"schema": "rocksupport.score/1", "config": asdict(cfg), "gt_seed": gt.seed}
-    out["sets"] = score_sets(gt.sets, result.sets, cfg) if result.sets is not None else _missing("result has no sets")
+    out["sets"] = score_sets(gt.sets, result.sets, cfg, gt.faces) if result.sets is not None else _missing("result has no sets")
     out["planes"] = (score_planes(gt.faces, result.planes, cfg) if result.planes is not None
                      else _missing("result has no planes"))
     if result.bolts is None:
@@ -382,7 +403,8 @@ def format_table(s: dict) -> str:
             f"{_fmt(st['mean_angle_deg'])} deg")
         for m in st["matches"]:
             row(f"  GT {m['gt_id']} ({m['gt_dip_deg']:.1f}/{m['gt_dip_direction_deg']:05.1f}) -> {m['id']}",
-                f"ddip {m['ddip_deg']:+.2f}  ddd {_fmt(m['ddd_deg'])}  angle {m['angle_deg']:.2f} deg")
+                f"ddip {m['ddip_deg']:+.2f}  ddd {_fmt(m['ddd_deg'])}  angle {m['angle_deg']:.2f} deg"
+                f"  (to scanned faces {_fmt(m.get('angle_to_scanned_deg'))})")
     pl = s["planes"]
     lines.append("joint planes")
     if not pl["available"]:

@@ -435,3 +435,26 @@ def test_recovery_scanned_leaves_out_faces_the_scanner_did_not_see(case):
     s = score(gt, r, xyz, cls)["planes"]
     assert s["recovery"] == pytest.approx((len(big) - 1) / len(big))
     assert (s["gt_count_scanned"], s["recovered_scanned"], s["recovery_scanned"]) == (len(big) - 1, len(big) - 1, 1.0)
+
+
+def test_angle_to_the_scanned_faces_of_a_set_beside_the_scored_angle():
+    # GT set 80/020 averages all its faces; the scanner hit only the two at 84/020 and 88/020
+    # (unequal areas), so a set estimated at their tensor mean is off the GT but on the scanned faces
+    sets = [gt_set(0, 80, 20)]
+    faces = [GTFace(id=k, set_id=0, centroid=[0, k, 0], normal=o.dip_dd_to_normal(dip, 20).tolist(), area_m2=a,
+                    extent_m=1.0, point_count=n)
+             for k, (dip, a, n) in enumerate([(84, 1.0, 500), (88, 3.0, 50), (72, 4.0, 0)])]
+    gt = GroundTruth(seed=0, frame_offset=[0, 0, 0], sets=sets, faces=faces, bolts=[])
+    r = perfect_result(gt)
+    seen = o.orientation_tensor_mean(np.array([faces[0].normal, faces[1].normal]), np.array([1.0, 3.0]))
+    r.sets[0].normal = seen.tolist()
+    s = score(gt, r)["sets"]
+    m = s["matches"][0]
+    assert m["angle_deg"] == pytest.approx(7.0, abs=0.05)  # the scored angle: to the GT set
+    assert m["angle_to_scanned_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert s["mean_angle_to_scanned_deg"] == pytest.approx(0.0, abs=1e-6)
+    faces[1].point_count = 0  # now only the 84/020 face was scanned
+    assert score(gt, r)["sets"]["matches"][0]["angle_to_scanned_deg"] == pytest.approx(3.0, abs=0.05)
+    faces[0].point_count = 0  # none scanned: no angle, and none in the mean
+    s = score(gt, r)["sets"]
+    assert s["matches"][0]["angle_to_scanned_deg"] is None and s["mean_angle_to_scanned_deg"] is None
