@@ -273,16 +273,17 @@ class BoltsConfig:
     # 1080-1082 and 1090-1098 (443 bolts), mean of sampling seeds 0-2, the verifier fitted
     # before it, threshold 0.70: 286.7 TP / 14.0 FP -> 281.0 / 6.3 (model card)
     bar_count_removed: bool = True
-    # detection verifier (compute/bolts/verify.py, network method): a logistic regression over
-    # each detection's probabilities, size, radius and the points around its axis keeps it when
-    # its probability reaches min_verifier_prob (chosen on validation drives 1090-1098); off:
-    # the mean-probability thresholds below decide
+    # detection verifier (compute/bolts/verify.py, network method): gradient-boosted trees over
+    # each detection's probabilities, size, radius and the points around its axis (counts and a
+    # radial profile) keep it when its probability reaches min_verifier_prob (chosen on
+    # validation drives); off: the mean-probability thresholds below decide
     verifier: bool = True
     verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
-    # 1090-1098, 443 bolts, mean of sampling seeds 0-2; the verifier fitted with
-    # bar_count_removed): 0.70 -> 287.3 TP / 8.7 FP (0.65: 296.3 / 10.0, precision 0.967)
-    min_verifier_prob: float = 0.70
+    # 1090-1098, 443 bolts, mean of sampling seeds 0-2): 0.65 -> 310.7 TP / 9.0 FP
+    # (P 0.972, R 0.701; 0.60: 311.3 / 10.0, P 0.969). The logistic regression before it:
+    # 287.3 / 8.7 at its 0.70 (model card)
+    min_verifier_prob: float = 0.65
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On

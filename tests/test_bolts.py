@@ -1073,21 +1073,28 @@ def test_a_bolt_seen_only_in_a_protrusion_roi_needs_the_protrusion_score(arch):
 
 # ---- detection verifier ----------------------------------------------------------------------
 def test_verifier_probability_equals_sklearn_on_the_same_fit():
-    """``Verifier.prob`` (numpy) is scikit-learn's predict_proba of the fitted regression."""
-    from sklearn.linear_model import LogisticRegression
+    """``Verifier.prob`` (numpy, over the exported trees) is scikit-learn's predict_proba of
+    the fitted gradient-boosted trees, missing values included."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
 
-    from compute.bolts.verify import FEATURES, fit
+    from compute.bolts.verify import FEATURES, TREE_SETTINGS, fit
 
     rng = np.random.default_rng(5)
     X = rng.normal(size=(400, len(FEATURES))) * rng.uniform(0.01, 3, len(FEATURES))
-    y = (X @ rng.normal(size=len(FEATURES)) + rng.normal(0, 0.5, 400)) > 0
-    v = fit(X, y)
-    ref = LogisticRegression(C=1.0, max_iter=5000).fit((X - X.mean(0)) / X.std(0), y)
-    Xt = rng.normal(size=(50, len(FEATURES)))
-    np.testing.assert_allclose(v.prob(Xt), ref.predict_proba((Xt - X.mean(0)) / X.std(0))[:, 1], atol=1e-9)
+    y = (X[:, :20] @ rng.normal(size=20) + rng.normal(0, 0.5, 400)) > 0
+    X[rng.random(X.shape) < 0.02] = np.nan  # the trees learn where a missing value goes
+    v = fit(X, y, max_iter=40)
+    ref = HistGradientBoostingClassifier(**{**TREE_SETTINGS, "max_iter": 40}, early_stopping=False,
+                                         random_state=0).fit(X, y)
+    Xt = rng.normal(size=(200, len(FEATURES))) * rng.uniform(0.01, 3, len(FEATURES))
+    Xt[rng.random(Xt.shape) < 0.05] = np.nan
+    assert len(v.trees) == 40 and v.meta["settings"]["max_iter"] == 40
+    np.testing.assert_allclose(v.prob(Xt), ref.predict_proba(Xt)[:, 1], atol=1e-12)
+    np.testing.assert_allclose(v.prob(X), ref.predict_proba(X)[:, 1], atol=1e-12)
 
 
 def test_committed_verifier_loads_and_a_bad_file_is_named(tmp_path):
+    import copy
     import json
 
     from compute.bolts.verify import DEFAULT_VERIFIER, FEATURES, load_verifier
@@ -1099,8 +1106,13 @@ def test_committed_verifier_loads_and_a_bad_file_is_named(tmp_path):
     f.write_text(v.to_json())
     x = np.linspace(0.1, 1, len(FEATURES))
     assert load_verifier(str(f)).prob(x) == pytest.approx(v.prob(x))
+    d = json.loads(v.to_json())
+    cyclic = copy.deepcopy(d)
+    cyclic["trees"][0]["left"][0] = 0  # the root's left child is the root: the walk would not end
     for text, msg in (("{not json", "is not a verifier file"),
-                      (json.dumps({**json.loads(v.to_json()), "features": ["score"]}), "fit it again")):
+                      (json.dumps({**d, "features": ["score"]}), "fit it again"),
+                      (json.dumps({**d, "trees": [{**d["trees"][0], "value": [0.0]}]}), "is not a verifier file"),
+                      (json.dumps(cyclic), "is not a verifier file")):
         bad = tmp_path / f"bad{len(text)}.json"
         bad.write_text(text)
         with pytest.raises(InputError, match=msg) as e:
@@ -1129,6 +1141,29 @@ def test_axis_counts_of_a_bar_with_nut_and_plate():
                             at(0.005, 0.06, 6),  # plate ring
                             at(0.3, 0.011, 9)])  # past the head: nothing
     assert axis_counts(cloud, collar, axis, 0.2) == (7, 3, 5, 4, 6)
+
+
+def test_profile_counts_put_each_point_in_its_ring_and_slice():
+    """Points at known (t, r) about a tilted bar land in exactly their profile bin; points past
+    the last ring or the last slice are not counted."""
+    from compute.bolts.verify import PROFILE_FEATURES, PROFILE_R_EDGES_M, PROFILE_T_EDGES_M, profile_counts
+
+    collar, axis = np.array([3.0, -1.0, 2.0]), unit(np.array([0.3, -0.2, 1.0]))  # into the rock
+    u, w = plane_basis(axis)
+    nr = len(PROFILE_R_EDGES_M) - 1
+
+    def at(t, r, n):
+        th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        return collar - t * axis + r * (np.outer(np.cos(th), u) + np.outer(np.sin(th), w))
+
+    cloud = np.concatenate([at(0.15, 0.005, 7),  # bar core half-way out: slice 9, ring 0
+                            at(-0.01, 0.07, 5),  # plate just inside the collar: slice 1, ring 5
+                            at(0.33, 0.12, 3),  # far out, outer ring: slice 18 - 1, ring 7
+                            at(0.20, 0.2, 4),  # beyond the last ring
+                            at(0.36, 0.005, 6)])  # past the last slice
+    c = profile_counts(cloud, collar, axis)
+    assert c.shape == (len(PROFILE_FEATURES),) and c.sum() == 15
+    assert c[9 * nr + 0] == 7 and c[1 * nr + 5] == 5 and c[(len(PROFILE_T_EDGES_M) - 2) * nr + 7] == 3
 
 
 def test_the_verifier_keeps_a_detection_at_its_probability(arch):

@@ -1,21 +1,25 @@
-"""Detection verifier: a logistic regression over per-detection features that decides which
+"""Detection verifier: gradient-boosted trees over per-detection features that decide which
 of the segmenter's bar groups are bolts (instead of one threshold on the mean probability).
 
 A group that passed the geometry tests (``stage._valid``, the head cap) is described by
 ``FEATURES``: the network's probabilities over its points (mean, share above 0.9 and 0.7,
 spread), its size, the fitted bar radius and radial RMS, whether only a protrusion ROI saw it,
-the head cap count, and counts of the full-resolution ROI points around its axis (core and
+the head cap count, counts of the full-resolution ROI points around its axis (core and
 shell on the outer half of the bar, the shell along the bar, a nut's ring just above the
-collar, a plate's ring at the collar). The mean probability alone mixes true bolts on
-big plates (a few bar points, most of the group on the nut) with rock ribs of bar-like
-radius; the counts around the axis tell them apart better. The detection's own orientation
-and exposed length are left out on purpose: a badly deviated or short-drilled bolt must not
-look less like a bolt.
+collar, a plate's ring at the collar) and, finer, its *radial profile*: the points in rings
+about the axis (``PROFILE_R_EDGES_M``) by distance out of the rock (``PROFILE_T_EDGES_M``),
+log counts. A bolt is a full core out to its head, a plate disk and a nut at the collar, and
+nothing around the bar; a rock rib or knob has rock in the outer rings along its length. The
+mean probability alone mixes true bolts on big plates (a few bar points, most of the group on
+the nut) with rock ribs of bar-like radius; the points around the axis tell them apart
+better. The detection's own orientation and exposed length are left out on purpose: a badly
+deviated or short-drilled bolt must not look less like a bolt.
 
-Weights: ``weights/bolt_verifier.json`` (feature means and scales, coefficients,
-intercept), fitted by ``python -m compute.bolts.verify`` on the training seeds' detections
-(``rocksupport train-bolts`` seeds; labels from the simulator's ground truth); inference is
-numpy only. All local frame, metres.
+Weights: ``weights/bolt_verifier.json`` (the trees: per node its feature, threshold, children
+and leaf value; the baseline log-odds), fitted by ``python -m compute.bolts.verify`` with
+scikit-learn's HistGradientBoostingClassifier on the training seeds' detections (``rocksupport
+train-bolts`` seeds; labels from the simulator's ground truth); inference is numpy only
+(``Verifier.prob``; a test checks it against scikit-learn's). All local frame, metres.
 """
 from __future__ import annotations
 
@@ -28,29 +32,48 @@ import numpy as np
 
 DEFAULT_VERIFIER = Path(__file__).parent / "weights" / "bolt_verifier.json"
 
-FEATURES = ("score", "log_points", "share_p90", "share_p70", "radius_m", "radial_rms_m", "protrusion_only",
-            "log_core_outer", "log_shell_outer", "log_shell_near", "log_nut", "log_plate", "prob_std",
-            "head_cap_points")
+# radial profile: bins of distance t out of the rock from the collar along the axis, and of
+# radius r from the axis (m); the rings stop at 0.13 m, inside a 0.15 m ROI around the bar
+PROFILE_T_EDGES_M = np.round(np.arange(-0.04, 0.3401, 0.02), 3)  # (19,): 18 bins, -4..34 cm
+PROFILE_R_EDGES_M = np.array([0.0, 0.01, 0.02, 0.03, 0.045, 0.06, 0.08, 0.10, 0.13])  # 8 rings
+PROFILE_FEATURES = tuple(f"log_profile_t{i}_r{j}" for i in range(len(PROFILE_T_EDGES_M) - 1)
+                         for j in range(len(PROFILE_R_EDGES_M) - 1))
+BASE_FEATURES = ("score", "log_points", "share_p90", "share_p70", "radius_m", "radial_rms_m", "protrusion_only",
+                 "log_core_outer", "log_shell_outer", "log_shell_near", "log_nut", "log_plate", "prob_std",
+                 "head_cap_points")
+FEATURES = BASE_FEATURES + PROFILE_FEATURES
+TREE_KEYS = ("feature", "threshold", "missing_left", "left", "right", "value", "leaf")
 
 
 @dataclass
 class Verifier:
     features: tuple  # names, in the column order of ``detection_features``
-    mean: np.ndarray  # (F,) standardisation
-    scale: np.ndarray  # (F,)
-    coef: np.ndarray  # (F,)
-    intercept: float
+    baseline: float  # log-odds before the trees
+    trees: list  # per tree a dict of (nodes,) arrays ``TREE_KEYS``; node 0 is the root
     meta: dict
 
     def prob(self, X: np.ndarray) -> np.ndarray:
-        """Bolt probability (B,) of feature rows X (B, F)."""
-        X = np.asarray(X, dtype=np.float64).reshape(-1, len(self.coef))
-        z = ((X - self.mean) / self.scale) @ self.coef + self.intercept
+        """Bolt probability (B,) of feature rows X (B, F): the sigmoid of the baseline plus
+        each tree's leaf value (x <= threshold goes left, a NaN as ``missing_left`` says)."""
+        X = np.asarray(X, dtype=np.float64).reshape(-1, len(self.features))
+        z = np.full(len(X), self.baseline)
+        rows = np.arange(len(X))
+        for t in self.trees:
+            node = np.zeros(len(X), np.int64)
+            inner = ~t["leaf"][node]
+            while inner.any():
+                n = node[inner]
+                x = X[rows[inner], t["feature"][n]]
+                left = (x <= t["threshold"][n]) | (np.isnan(x) & t["missing_left"][n])
+                node[inner] = np.where(left, t["left"][n], t["right"][n])
+                inner = ~t["leaf"][node]
+            z += t["value"][node]
         return 1.0 / (1.0 + np.exp(-z))
 
     def to_json(self) -> str:
-        return json.dumps({"features": list(self.features), "mean": self.mean.tolist(), "scale": self.scale.tolist(),
-                           "coef": self.coef.tolist(), "intercept": self.intercept, "meta": self.meta}, indent=1)
+        trees = [{k: t[k].tolist() for k in TREE_KEYS} for t in self.trees]
+        return json.dumps({"model": "gradient-boosted trees", "features": list(self.features),
+                           "baseline": self.baseline, "trees": trees, "meta": self.meta}, separators=(",", ":"))
 
 
 def require_verifier(path: str) -> None:
@@ -62,6 +85,22 @@ def require_verifier(path: str) -> None:
                          "`python -m compute.bolts.verify`)")
 
 
+def _tree(d: dict) -> dict:
+    """One tree of a verifier file as typed (nodes,) arrays, its node links checked."""
+    t = {k: np.asarray(d[k]) for k in TREE_KEYS}
+    t = {"feature": t["feature"].astype(np.int64), "threshold": t["threshold"].astype(np.float64),
+         "missing_left": t["missing_left"].astype(bool), "left": t["left"].astype(np.int64),
+         "right": t["right"].astype(np.int64), "value": t["value"].astype(np.float64), "leaf": t["leaf"].astype(bool)}
+    n = len(t["leaf"])
+    if n == 0 or any(len(v) != n for v in t.values()):
+        raise ValueError("a tree's node arrays differ in length")
+    inner = ~t["leaf"]
+    if inner.any() and not (np.all((t["left"][inner] > np.flatnonzero(inner)) & (t["left"][inner] < n))
+                            and np.all((t["right"][inner] > np.flatnonzero(inner)) & (t["right"][inner] < n))):
+        raise ValueError("a tree's child links leave it")  # children after their parent: no cycle
+    return t
+
+
 @lru_cache(maxsize=4)
 def load_verifier(path: str) -> Verifier:
     """The verifier in the JSON file ``path``; an InputError names a missing or unusable file."""
@@ -71,13 +110,14 @@ def load_verifier(path: str) -> Verifier:
     p = Path(path)
     try:
         d = json.loads(p.read_text())
-        v = Verifier(tuple(d["features"]), np.asarray(d["mean"], float), np.asarray(d["scale"], float),
-                     np.asarray(d["coef"], float), float(d["intercept"]), dict(d.get("meta", {})))
+        v = Verifier(tuple(d["features"]), float(d["baseline"]), [_tree(t) for t in d["trees"]], dict(d.get("meta", {})))
     except (ValueError, KeyError, TypeError) as e:
         raise InputError(f"bolts.verifier_weights: {path} is not a verifier file ({e})") from None
-    if v.features != FEATURES or not (len(v.mean) == len(v.scale) == len(v.coef) == len(FEATURES)):
-        raise InputError(f"bolts.verifier_weights: {path} has features {list(v.features)}, this code "
-                         f"computes {list(FEATURES)}: fit it again")
+    if v.features != FEATURES:
+        raise InputError(f"bolts.verifier_weights: {path} has features {list(v.features)[:4]}... "
+                         f"({len(v.features)}), this code computes {len(FEATURES)} ({list(FEATURES)[:4]}...): fit it again")
+    if any(int(t["feature"][~t["leaf"]].max(initial=0)) >= len(FEATURES) for t in v.trees):
+        raise InputError(f"bolts.verifier_weights: {path} has a tree testing a feature beyond the {len(FEATURES)}")
     return v
 
 
@@ -97,6 +137,23 @@ def axis_counts(cloud: np.ndarray, collar: np.ndarray, axis: np.ndarray, length:
             int(np.count_nonzero((r > 0.03) & (r <= 0.08) & (t > -0.01) & (t < 0.02))))
 
 
+def profile_counts(cloud: np.ndarray, collar: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Radial profile of a bar from collar (3,) along -axis (out of the rock): counts of the
+    cloud points (M, 3) per (t, r) bin of ``PROFILE_T_EDGES_M`` x ``PROFILE_R_EDGES_M``,
+    flattened t-major -> (len(PROFILE_FEATURES),) float."""
+    q = cloud - collar
+    t = q @ (-axis)
+    r = np.sqrt(np.maximum(np.einsum("ij,ij->i", q, q) - t * t, 0.0))
+    return np.histogram2d(t, r, bins=(PROFILE_T_EDGES_M, PROFILE_R_EDGES_M))[0].ravel()
+
+
+def _profile_ball() -> tuple[float, float]:
+    """(centre's distance out of the rock along the axis, radius) of a ball holding every
+    profile bin: its cylinder t in the ``PROFILE_T_EDGES_M`` span, r <= the last ring."""
+    lo, hi = float(PROFILE_T_EDGES_M[0]), float(PROFILE_T_EDGES_M[-1])
+    return (lo + hi) / 2, float(np.hypot((hi - lo) / 2, PROFILE_R_EDGES_M[-1])) + 1e-6
+
+
 def detection_features(geoms, probs, protrusion_only, caps, cloud: np.ndarray) -> np.ndarray:
     """Feature rows (B, F) in ``FEATURES`` order for B detections: geoms (``BoltGeom``), probs
     (each (P,) bar probabilities of its points), protrusion_only (B,) bool, caps (B,) head
@@ -108,16 +165,21 @@ def detection_features(geoms, probs, protrusion_only, caps, cloud: np.ndarray) -
     out = np.zeros((len(geoms), len(FEATURES)))
     if not len(geoms):
         return out
+    off, ball = _profile_ball()
     mids = np.array([g.collar - g.axis * (g.exposed_length_m / 2) for g in geoms])
     reach = np.array([g.exposed_length_m / 2 + 0.1 for g in geoms])
-    sub = cloud[_near_cells_mask(cloud, mids, reach, cell=0.1)]
+    pmids = np.array([g.collar - g.axis * off for g in geoms])
+    sub = cloud[_near_cells_mask(cloud, np.concatenate([mids, pmids]), np.r_[reach, np.full(len(geoms), ball)],
+                                 cell=0.1)]
     tree = cKDTree(sub)
     for i, (g, p) in enumerate(zip(geoms, probs)):
-        near = sub[tree.query_ball_point(mids[i], reach[i])]
-        counts = axis_counts(near, np.asarray(g.collar), np.asarray(g.axis), float(g.exposed_length_m))
+        collar, axis = np.asarray(g.collar), np.asarray(g.axis)
+        counts = axis_counts(sub[tree.query_ball_point(mids[i], reach[i])], collar, axis, float(g.exposed_length_m))
+        prof = profile_counts(sub[tree.query_ball_point(pmids[i], ball)], collar, axis)
         rad = g.radius_m if g.radius_m == g.radius_m else 0.011  # too few points to fit: a bolt's radius
         out[i] = [float(p.mean()), np.log(len(p)), float((p > 0.9).mean()), float((p > 0.7).mean()), rad,
-                  g.radial_rms_m, float(protrusion_only[i]), *np.log1p(counts), float(p.std()), float(caps[i])]
+                  g.radial_rms_m, float(protrusion_only[i]), *np.log1p(counts), float(p.std()), float(caps[i]),
+                  *np.log1p(prof)]
     return out
 
 
@@ -141,14 +203,30 @@ def seed_rows(seed: int, cache: Path, bcfg) -> tuple[np.ndarray, np.ndarray]:
     return det.features, y
 
 
-def fit(X: np.ndarray, y: np.ndarray, C: float = 1.0, meta: dict | None = None) -> Verifier:
-    """Logistic regression (L2, ``C``) on standardised features X (B, F), labels y (B,)."""
-    from sklearn.linear_model import LogisticRegression
+# the trees' settings (chosen on the validation drives 1080-1082 and 1090-1098, three
+# sampling seeds, by the threshold rule of ``BoltsConfig.min_verifier_prob``; model card)
+TREE_SETTINGS = {"max_iter": 300, "learning_rate": 0.05, "max_leaf_nodes": 16, "min_samples_leaf": 20}
 
-    mean, scale = X.mean(0), X.std(0)
-    scale = np.where(scale > 0, scale, 1.0)
-    lr = LogisticRegression(C=C, max_iter=5000).fit((X - mean) / scale, y)
-    return Verifier(FEATURES, mean, scale, lr.coef_[0].astype(float), float(lr.intercept_[0]), dict(meta or {}))
+
+def fit(X: np.ndarray, y: np.ndarray, meta: dict | None = None, **settings) -> Verifier:
+    """Gradient-boosted trees (scikit-learn's HistGradientBoostingClassifier, ``TREE_SETTINGS``
+    updated by ``settings``, no early stopping: deterministic) on features X (B, F), labels y
+    (B,), exported as a ``Verifier``."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    hgb = HistGradientBoostingClassifier(**{**TREE_SETTINGS, **settings}, early_stopping=False, random_state=0)
+    hgb.fit(np.asarray(X, dtype=np.float64), np.asarray(y, dtype=bool))
+    trees = []
+    for (pred,) in hgb._predictors:  # one tree per iteration for a binary target
+        nd = pred.nodes
+        if nd["is_categorical"].any():
+            raise ValueError("categorical splits are not supported")
+        trees.append({"feature": nd["feature_idx"].astype(np.int64), "threshold": nd["num_threshold"].astype(np.float64),
+                      "missing_left": nd["missing_go_to_left"].astype(bool), "left": nd["left"].astype(np.int64),
+                      "right": nd["right"].astype(np.int64), "value": nd["value"].astype(np.float64),
+                      "leaf": nd["is_leaf"].astype(bool)})
+    meta = {**(meta or {}), "settings": {**TREE_SETTINGS, **settings}}
+    return Verifier(FEATURES, float(np.ravel(hgb._baseline_prediction)[0]), trees, meta)
 
 
 def main(argv=None) -> int:
@@ -168,7 +246,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(DEFAULT_VERIFIER), help="verifier file to write (default: the committed one)")
     p.add_argument("--cache", default=str(Path.home() / ".cache" / "rocksupport" / "bolt_rois"),
                    help="prepared-scan cache shared with train-bolts")
-    p.add_argument("--C", type=float, default=1.0, help="inverse L2 regularisation strength")
+    p.add_argument("--max-iter", type=int, default=TREE_SETTINGS["max_iter"], help="trees (default %(default)s)")
+    p.add_argument("--max-leaf-nodes", type=int, default=TREE_SETTINGS["max_leaf_nodes"],
+                   help="leaves per tree (default %(default)s)")
     p.add_argument("--config", default=None,
                    help="options JSON {stage: {option: value}} as for `rocksupport run`; its bolts options "
                         "(e.g. {\"bolts\": {\"weights\": \"new.pt\"}}: a verifier for another segmenter) "
@@ -190,11 +270,12 @@ def main(argv=None) -> int:
         ys.append(y)
         print(f"seed {s}: {len(y)} detections, {int(y.sum())} true ({time.perf_counter() - t0:.0f} s)", flush=True)
     X, y = np.concatenate(Xs), np.concatenate(ys)
-    v = fit(X, y, a.C, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()), "C": a.C,
-                        "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion)})
+    v = fit(X, y, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()),
+                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion)},
+            max_iter=a.max_iter, max_leaf_nodes=a.max_leaf_nodes)
     atomic_write_text(a.out, v.to_json() + "\n")
-    print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true); coefficients "
-          + ", ".join(f"{n} {c:+.2f}" for n, c in zip(FEATURES, v.coef)))
+    print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true), {len(v.trees)} trees "
+          f"of up to {a.max_leaf_nodes} leaves ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 
