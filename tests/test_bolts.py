@@ -1109,10 +1109,13 @@ def test_committed_verifier_loads_and_a_bad_file_is_named(tmp_path):
     d = json.loads(v.to_json())
     cyclic = copy.deepcopy(d)
     cyclic["trees"][0]["left"][0] = 0  # the root's left child is the root: the walk would not end
+    outside = copy.deepcopy(d)
+    outside["trees"][0]["feature"][0] = -1  # would silently test the last feature
     for text, msg in (("{not json", "is not a verifier file"),
                       (json.dumps({**d, "features": ["score"]}), "fit it again"),
                       (json.dumps({**d, "trees": [{**d["trees"][0], "value": [0.0]}]}), "is not a verifier file"),
-                      (json.dumps(cyclic), "is not a verifier file")):
+                      (json.dumps(cyclic), "is not a verifier file"),
+                      (json.dumps(outside), "a feature outside")):
         bad = tmp_path / f"bad{len(text)}.json"
         bad.write_text(text)
         with pytest.raises(InputError, match=msg) as e:
@@ -1308,7 +1311,8 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
     opts.write_text(json.dumps({"bolts": {"weights": str(junk)}}))
     for main, argv in ((evaluate.main, ["--config", str(opts), str(tmp_path / "no_scan_needed")]),
                        (verify.main, ["--config", str(opts)]), (verify.main, ["--seeds", "5"]),
-                       (verify.main, ["--seeds", "1000-x"])):
+                       (verify.main, ["--seeds", "1000-x"]), (verify.main, ["--max-leaf-nodes", "1"]),
+                       (verify.main, ["--max-iter", "0"])):
         with pytest.raises(SystemExit) as e:
             main(argv)
         err = capsys.readouterr().err

@@ -116,8 +116,8 @@ def load_verifier(path: str) -> Verifier:
     if v.features != FEATURES:
         raise InputError(f"bolts.verifier_weights: {path} has features {list(v.features)[:4]}... "
                          f"({len(v.features)}), this code computes {len(FEATURES)} ({list(FEATURES)[:4]}...): fit it again")
-    if any(int(t["feature"][~t["leaf"]].max(initial=0)) >= len(FEATURES) for t in v.trees):
-        raise InputError(f"bolts.verifier_weights: {path} has a tree testing a feature beyond the {len(FEATURES)}")
+    if any(np.any((t["feature"][~t["leaf"]] < 0) | (t["feature"][~t["leaf"]] >= len(FEATURES))) for t in v.trees):
+        raise InputError(f"bolts.verifier_weights: {path} has a tree testing a feature outside the {len(FEATURES)}")
     return v
 
 
@@ -256,6 +256,9 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     try:
         seeds = _seeds(a.seeds)
+        if a.max_iter < 1 or a.max_leaf_nodes < 2:
+            raise InputError(f"--max-iter {a.max_iter} / --max-leaf-nodes {a.max_leaf_nodes}: at least 1 tree "
+                             "of at least 2 leaves")
         if any(is_eval_seed(s) for s in seeds):
             raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
         bcfg = dataclasses.replace(read_config(a.config).bolts, verifier=False)
