@@ -280,10 +280,10 @@ class BoltsConfig:
     verifier: bool = True
     verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
-    # 1090-1098, 443 bolts, mean of sampling seeds 0-2): 0.65 -> 310.7 TP / 9.0 FP
-    # (P 0.972, R 0.701; 0.60: 311.3 / 10.0, P 0.969). The logistic regression before it:
-    # 287.3 / 8.7 at its 0.70 (model card)
-    min_verifier_prob: float = 0.65
+    # 1090-1098, 443 bolts, mean of sampling seeds 0-2; trees fitted on seeds 1000-1039 and
+    # 1100-1139): 0.55 -> 317.3 TP / 9.3 FP (P 0.971, R 0.716; 0.50: 320.0 / 11.0, P 0.967).
+    # The logistic regression before them: 287.3 / 8.7 at its 0.70 (model card)
+    min_verifier_prob: float = 0.55
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On

@@ -242,7 +242,8 @@ def main(argv=None) -> int:
     from compute.pipeline_cli import read_config
 
     p = argparse.ArgumentParser(prog="python -m compute.bolts.verify", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", default="1000-1039", help="training simulator seeds (never evaluation seeds)")
+    p.add_argument("--seeds", default="1000-1039,1100-1139",
+                   help="training simulator seeds (never evaluation seeds; default %(default)s: the committed verifier's)")
     p.add_argument("--out", default=str(DEFAULT_VERIFIER), help="verifier file to write (default: the committed one)")
     p.add_argument("--cache", default=str(Path.home() / ".cache" / "rocksupport" / "bolt_rois"),
                    help="prepared-scan cache shared with train-bolts")
