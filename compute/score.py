@@ -127,14 +127,9 @@ def scanned_set_normals(gt_sets, gt_faces) -> list:
     scanner hit (``point_count`` > 0), or None when it hit none. A GT set's own orientation
     averages every face the simulator generated, the unseen ones too; for a widely spread
     sub-vertical set the two can differ by a few degrees."""
-    from compute.orientation import orientation_tensor_mean
+    from compute.synthetic.gtfaces import faces_mean
 
-    out = []
-    for st in gt_sets:
-        fs = [f for f in gt_faces if f.set_id == st.id and (f.point_count or 0) > 0]
-        out.append(orientation_tensor_mean(_vecs(fs, "normal"), np.asarray([f.area_m2 for f in fs], float))
-                   if fs else None)
-    return out
+    return [faces_mean([f for f in gt_faces if f.set_id == st.id and (f.point_count or 0) > 0]) for st in gt_sets]
 
 
 def score_sets(gt_sets, sets, cfg: ScoreConfig, gt_faces=None) -> dict:

@@ -42,7 +42,11 @@ BASE_FEATURES = ("score", "log_points", "share_p90", "share_p70", "radius_m", "r
                  "log_core_outer", "log_shell_outer", "log_shell_near", "log_nut", "log_plate", "prob_std",
                  "head_cap_points")
 FEATURES = BASE_FEATURES + PROFILE_FEATURES
-TREE_KEYS = ("feature", "threshold", "missing_left", "left", "right", "value", "leaf")
+# a tree's node arrays: the feature a node tests, its threshold, where a NaN goes, its
+# children, the leaf value and whether it is a leaf
+TREE_DTYPES = {"feature": np.int64, "threshold": np.float64, "missing_left": bool, "left": np.int64,
+               "right": np.int64, "value": np.float64, "leaf": bool}
+TREE_KEYS = tuple(TREE_DTYPES)
 
 
 @dataclass
@@ -86,11 +90,9 @@ def require_verifier(path: str) -> None:
 
 
 def _tree(d: dict) -> dict:
-    """One tree of a verifier file as typed (nodes,) arrays, its node links checked."""
-    t = {k: np.asarray(d[k]) for k in TREE_KEYS}
-    t = {"feature": t["feature"].astype(np.int64), "threshold": t["threshold"].astype(np.float64),
-         "missing_left": t["missing_left"].astype(bool), "left": t["left"].astype(np.int64),
-         "right": t["right"].astype(np.int64), "value": t["value"].astype(np.float64), "leaf": t["leaf"].astype(bool)}
+    """One tree (a verifier file's, or exported by ``fit``) as typed (nodes,) arrays
+    ``TREE_KEYS``, its node links checked."""
+    t = {k: np.asarray(d[k]).astype(TREE_DTYPES[k]) for k in TREE_KEYS}
     n = len(t["leaf"])
     if n == 0 or any(len(v) != n for v in t.values()):
         raise ValueError("a tree's node arrays differ in length")
@@ -221,10 +223,9 @@ def fit(X: np.ndarray, y: np.ndarray, meta: dict | None = None, **settings) -> V
         nd = pred.nodes
         if nd["is_categorical"].any():
             raise ValueError("categorical splits are not supported")
-        trees.append({"feature": nd["feature_idx"].astype(np.int64), "threshold": nd["num_threshold"].astype(np.float64),
-                      "missing_left": nd["missing_go_to_left"].astype(bool), "left": nd["left"].astype(np.int64),
-                      "right": nd["right"].astype(np.int64), "value": nd["value"].astype(np.float64),
-                      "leaf": nd["is_leaf"].astype(bool)})
+        trees.append(_tree({"feature": nd["feature_idx"], "threshold": nd["num_threshold"],
+                            "missing_left": nd["missing_go_to_left"], "left": nd["left"], "right": nd["right"],
+                            "value": nd["value"], "leaf": nd["is_leaf"]}))
     meta = {**(meta or {}), "settings": {**TREE_SETTINGS, **settings}}
     return Verifier(FEATURES, float(np.ravel(hgb._baseline_prediction)[0]), trees, meta)
 

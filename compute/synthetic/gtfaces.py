@@ -72,15 +72,22 @@ def build_faces(vertices, triangles, face_id, joint, planes: JointPlanes) -> lis
     return faces
 
 
+def faces_mean(faces) -> np.ndarray | None:
+    """Area-weighted orientation-tensor mean (3,) upward of GT faces (``normal``, ``area_m2``);
+    None for no face. The sampled orientation of a set (``build_sets``); ``score`` takes it
+    over the faces the scanner hit too."""
+    if not faces:
+        return None
+    return orientation_tensor_mean(np.array([f.normal for f in faces], dtype=np.float64),
+                                   np.array([f.area_m2 for f in faces], dtype=np.float64))
+
+
 def build_sets(fabric, faces: list[GTFace]) -> list[GTSet]:
     """Set orientation actually sampled: area-weighted orientation-tensor mean of its faces."""
     out = []
     for k, spec in enumerate(fabric):
-        mine = [f for f in faces if f.set_id == k]
-        if mine:
-            m = orientation_tensor_mean(np.array([f.normal for f in mine]),
-                                        np.array([f.area_m2 for f in mine]))
-        else:
+        m = faces_mean([f for f in faces if f.set_id == k])
+        if m is None:
             from compute.orientation import dip_dd_to_normal
 
             m = dip_dd_to_normal(spec.dip_deg, spec.dip_direction_deg)
