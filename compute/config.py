@@ -281,9 +281,10 @@ class BoltsConfig:
     verifier_weights: str | None = None  # None: the committed compute/bolts/weights/bolt_verifier.json
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
     # 1090-1098, 443 bolts, mean of sampling seeds 0-2; trees fitted on seeds 1000-1039 and
-    # 1100-1139): 0.55 -> 317.3 TP / 9.3 FP (P 0.971, R 0.716; 0.50: 320.0 / 11.0, P 0.967).
-    # The logistic regression before them: 287.3 / 8.7 at its 0.70 (model card)
-    min_verifier_prob: float = 0.55
+    # 1100-1139 with the 4-8 cm protrusion annulus): 0.45 -> 335.3 TP / 9.3 FP (P 0.973,
+    # R 0.757; 0.40: 337.3 / 10.7, P 0.969). With the 6-15 cm annulus and its trees: 0.55 ->
+    # 317.3 / 9.3; the logistic regression before them: 287.3 / 8.7 at its 0.70 (model card)
+    min_verifier_prob: float = 0.45
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On
@@ -291,8 +292,11 @@ class BoltsConfig:
     # verifier keeps the extra false ones down (model card)
     protrusion: bool = True
     protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
-    protrusion_annulus_inner_m: float = 0.06  # lateral annulus (beyond a nut) ...
-    protrusion_annulus_outer_m: float = 0.15  # ... whose points must all lie ...
+    # lateral annulus (beyond a nut, over the plate) whose points must all lie ... (6-15 cm
+    # until 2026-12-18; 4-8 cm: validation 1080-1082, 233 of 258 bolts in the ROIs instead
+    # of 224, bolts beside a rock step or in a pocket 8-15 cm off; model card)
+    protrusion_annulus_inner_m: float = 0.04
+    protrusion_annulus_outer_m: float = 0.08
     protrusion_min_height_m: float = 0.03  # ... at least this far below the point ...
     protrusion_max_above: float = 0.02  # ... but for this share of them (rock or plate texture)
     protrusion_min_annulus_points: int = 10  # fewer: no surface to stand out of (edges of the scan)

@@ -2,7 +2,7 @@
 
 A bolt's bar and nut stand 5-25 cm off the rock and are only a few centimetres wide, so
 the top of a bolt lies more than ``min_height`` above every point of a lateral annulus
-around it (6-15 cm: beyond the nut, over the plate's rim and the rock), while nothing at
+around it (4-8 cm: beyond the nut, over the plate and the rock at its rim), while nothing at
 its own height lies a few centimetres beside it (the *ring*). A rock step or block edge
 has the upper face at its own height in the annulus and the ring; a crest of rock, a
 corner or a knob is wider than a bar. Unlike the bar-piece prefilter
