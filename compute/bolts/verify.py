@@ -91,15 +91,17 @@ def require_verifier(path: str) -> None:
 
 def _tree(d: dict) -> dict:
     """One tree (a verifier file's, or exported by ``fit``) as typed (nodes,) arrays
-    ``TREE_KEYS``, its node links checked."""
+    ``TREE_KEYS``, checked: its node links, and the features its inner nodes test (one of
+    ``FEATURES``; numpy would read a negative index from the end)."""
     t = {k: np.asarray(d[k]).astype(TREE_DTYPES[k]) for k in TREE_KEYS}
     n = len(t["leaf"])
     if n == 0 or any(len(v) != n for v in t.values()):
         raise ValueError("a tree's node arrays differ in length")
-    inner = ~t["leaf"]
-    if inner.any() and not (np.all((t["left"][inner] > np.flatnonzero(inner)) & (t["left"][inner] < n))
-                            and np.all((t["right"][inner] > np.flatnonzero(inner)) & (t["right"][inner] < n))):
+    inner = np.flatnonzero(~t["leaf"])
+    if not all(np.all((t[k][inner] > inner) & (t[k][inner] < n)) for k in ("left", "right")):
         raise ValueError("a tree's child links leave it")  # children after their parent: no cycle
+    if np.any((t["feature"][inner] < 0) | (t["feature"][inner] >= len(FEATURES))):
+        raise ValueError(f"a tree tests a feature outside the {len(FEATURES)}")
     return t
 
 
@@ -118,8 +120,6 @@ def load_verifier(path: str) -> Verifier:
     if v.features != FEATURES:
         raise InputError(f"bolts.verifier_weights: {path} has features {list(v.features)[:4]}... "
                          f"({len(v.features)}), this code computes {len(FEATURES)} ({list(FEATURES)[:4]}...): fit it again")
-    if any(np.any((t["feature"][~t["leaf"]] < 0) | (t["feature"][~t["leaf"]] >= len(FEATURES))) for t in v.trees):
-        raise InputError(f"bolts.verifier_weights: {path} has a tree testing a feature outside the {len(FEATURES)}")
     return v
 
 
