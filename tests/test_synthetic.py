@@ -320,3 +320,27 @@ def test_step_wall_flag_on_a_synthetic_step():
     assert not _step_walls(xyz, tris, d, np.zeros(len(tris), int), np.zeros(len(tris), bool), 15.0).any()
     assert not _step_walls(xyz, tris, d, none, np.ones(len(tris), bool), 15.0).any()
     assert not _step_walls(xyz, tris, d, none, np.zeros(len(tris), bool), 0.0).any()
+
+
+def test_sprayed_liner_covers_the_rock_follows_a_block_and_rounds_its_edges():
+    """A 1.2 m block standing 0.3 m proud of the breakout around it, sprayed 5 cm thick:
+    the liner covers the rock by >= 2 cm everywhere, lies ~5 cm off the block's face, and
+    its edges are rounded (without the rounding they are creases)."""
+    from compute.synthetic.rock import sprayed_depth
+
+    res = 0.025
+    g = np.arange(0.0, 4.0, res)
+    S, T = np.meshgrid(g, g, indexing="ij")
+    block = (np.abs(S - 2) < 0.6) & (np.abs(T - 2) < 0.6)
+    depth = np.where(block, 0.0, 0.3)
+    thick = np.full_like(depth, 0.05)
+    liner = sprayed_depth(depth, depth, thick, res)
+    cover = depth - liner
+    assert cover.min() >= 0.02 - 1e-12
+    centre = (np.abs(S - 2) < 0.3) & (np.abs(T - 2) < 0.3)
+    assert abs(np.median(cover[centre]) - 0.05) < 0.005
+
+    def crease(z):  # largest change of slope between neighbouring cells (m / m)
+        return float(np.abs(np.diff(z, 2, axis=0)).max()) / res
+
+    assert crease(liner) < 0.3 * crease(sprayed_depth(depth, depth, thick, res, round_m=0.0))

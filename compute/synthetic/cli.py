@@ -15,6 +15,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-distractors", action="store_true", help="no duct, cables, pipes, mesh ...")
     p.add_argument("--open-end", action="store_true", help="no closed face at the far end")
     p.add_argument("--shotcrete", type=float, metavar="F", help="shotcrete share 0..1 (1: no bare rock)")
+    p.add_argument("--shotcrete-round", type=float, metavar="M",
+                   help="the spray rounds the liner's edges at this scale, e.g. 0.05 (default 0: the "
+                        "liner copies the rock's creases)")
     p.add_argument("--length", type=float, metavar="M", help="drive length (m)")
     p.add_argument("--width", type=float, metavar="M", help="drive width (m)")
     p.add_argument("--height", type=float, metavar="M", help="drive height to the crown (m)")
@@ -31,7 +34,7 @@ def config_from_args(args):
 
     over = {"fabric": FABRICS[args.fabric], "bolts": not args.no_bolts,
             "distractors": not args.no_distractors, "closed_face": not args.open_end}
-    for opt, key in (("shotcrete", "shotcrete_fraction"), ("length", "length_m"),
+    for opt, key in (("shotcrete", "shotcrete_fraction"), ("shotcrete_round", "shotcrete_round_m"), ("length", "length_m"),
                      ("width", "width_m"), ("height", "height_m"), ("trend", "trend_deg"),
                      ("stations", "stations"), ("step", "angular_step_deg"),
                      ("noise", "range_noise_m"), ("offset", "offset")):

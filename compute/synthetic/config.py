@@ -83,6 +83,9 @@ class SimConfig:
     block_removal_p: float = 0.95  # share of rock blocks touching the design that fell out
     roughness_m: float = 0.0015  # rms small-scale roughness on joint faces
     shotcrete_fraction: float = 0.12
+    # the spray rounds the liner's edges at this scale (m); 0: the liner copies the rock's
+    # creases, the liner the committed bolt weights were trained on (docs/ground-truth.md)
+    shotcrete_round_m: float = 0.0
     # step walls between a shallow and a deep face that stand within this angle of the
     # breakout direction are unseen undercuts: they give no returns (0: they do)
     step_wall_shadow_deg: float = 15.0
@@ -144,6 +147,7 @@ class SimConfig:
              1.0 <= self.wall_height_m < self.height_m - 0.3, "1 m .. height_m - 0.3"),
             ("shotcrete_fraction", self.shotcrete_fraction, 0.0 <= self.shotcrete_fraction <= 1.0,
              "0..1"),
+            ("shotcrete_round_m", self.shotcrete_round_m, 0.0 <= self.shotcrete_round_m <= 0.5, "0..0.5 m"),
             ("step_wall_shadow_deg", self.step_wall_shadow_deg, 0.0 <= self.step_wall_shadow_deg <= 45.0,
              "0..45 deg"),
             ("stations", self.stations, 1 <= int(self.stations) <= 50, "1..50"),

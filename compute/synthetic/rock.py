@@ -125,6 +125,30 @@ def _step_walls(xyz, tris, d, tri_plane, sprayed, within_deg: float) -> np.ndarr
     return steep & (tri_plane < 0) & ~sprayed
 
 
+def sprayed_depth(depth: np.ndarray, rock: np.ndarray, thick: np.ndarray, res: float,
+                  fill_m: float = 0.12, round_m: float = 0.05, min_cover_m: float = 0.02) -> np.ndarray:
+    """Depth (ns, nt) along the rays of a sprayed liner over rock at ``rock`` (ns, nt) m.
+
+    depth: the breakout depth without roughness (ns, nt); thick: nominal thickness (ns, nt)
+    m; res: grid cell (m). The liner lies ``thick`` inside the rock where the rock sticks
+    out, and fills the hollows up to the breakout relief blurred at ``fill_m`` (gaussian
+    sigma), so a block's faces show through. The spray spreads over every edge by
+    ``round_m`` and rounds it at that scale, convex edges too, covering the rock by at
+    least ``min_cover_m``: a bare joint face ends at a sharp edge, a sprayed one does not
+    (``joints.edge_sharpness``). round_m 0: the liner copies the rock's creases, with no
+    cover kept where ``thick`` runs out (the liner of the committed bolt weights' drives).
+    """
+    from scipy.ndimage import gaussian_filter, minimum_filter
+
+    fill = gaussian_filter(depth, fill_m / res, mode="nearest")
+    liner = np.minimum(rock, fill) - thick
+    if round_m <= 0:
+        return liner
+    size = 2 * int(np.ceil(round_m / res)) + 1
+    liner = gaussian_filter(minimum_filter(liner, size=size, mode="nearest"), round_m / res, mode="nearest")
+    return np.minimum(liner, rock - min_cover_m)
+
+
 def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) -> SurfaceGrid:
     depth, plane, kind = breakout_depth(rng, planes, p0, d, shape, frame.es,
                                         cfg.overbreak_max_m, cfg.block_removal_p)
@@ -133,16 +157,13 @@ def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) ->
     if barrels is not None:
         hb = _half_barrels(rng, *barrels, res)
         disp = disp + np.where((kind == 1).reshape(shape), hb, 0.0)
-    # shotcrete: smooth layer that fills the breakout relief, ~5 cm inside the rock surface
+    # shotcrete: a layer ~5 cm inside the rock surface that fills the relief and rounds edges
     mask = fraction_mask(smooth_field(rng, shape, 1.2 / res), cfg.shotcrete_fraction)
     if base_class == "face" and cfg.shotcrete_fraction < 1.0:
         mask = np.zeros(shape)  # the fresh face is not sprayed, unless no rock is left bare
     if mask.any():
-        from scipy.ndimage import gaussian_filter
-
-        sm = gaussian_filter(depth, 0.12 / res, mode="nearest")
         thick = 0.04 + 0.015 * smooth_field(rng, shape, 0.5 / res)
-        sc = np.minimum(depth + disp, sm) - thick
+        sc = sprayed_depth(depth, depth + disp, thick, res, round_m=cfg.shotcrete_round_m)
         sc = sc + multiscale(rng, shape, res, [(0.1, 0.0015), (0.5, 0.004)])
         total = mask * sc + (1 - mask) * (depth + disp)
     else:
