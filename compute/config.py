@@ -184,6 +184,9 @@ class JointPlanesConfig:
     surface_patch_area_m2: float = 0.15  # ... patch: a plane under this area ...
     surface_patch_angle_deg: float = 8.0  # ... within this of the excavation surface's normal ...
     surface_scale_m: float = 1.0  # ... taken over the points within this of its centroid
+    max_rounded_share: float = 0.5  # ... and at most this share of its plane area may be on planes with rounded edges (a sprayed liner; 1: off) ...
+    min_edge_sharpness: float = 3.5  # ... rounded: the surface along the outline under this many times as curved as the plane (joints.edge_sharpness) ...
+    edge_max_plane_curvature: float = 0.01  # ... where the plane's own median curvature is at most this (noisier: not rounded)
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
@@ -202,6 +205,12 @@ class JointPlanesConfig:
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
         _check(0 < self.surface_patch_share <= 1, "joint_planes.surface_patch_share", self.surface_patch_share,
                "0..1 (1: off)")
+        _check(0 < self.max_rounded_share <= 1, "joint_planes.max_rounded_share", self.max_rounded_share,
+               "0..1 (1: off)")
+        _check(0 < self.min_edge_sharpness <= 100, "joint_planes.min_edge_sharpness", self.min_edge_sharpness,
+               "0..100")
+        _check(0 < self.edge_max_plane_curvature <= 1 / 3, "joint_planes.edge_max_plane_curvature",
+               self.edge_max_plane_curvature, "0..1/3")
         _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")

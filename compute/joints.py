@@ -769,14 +769,11 @@ def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray,
     points within ``scale_m``) is such a patch: flat bits of broken rock on a
     smooth-blasted wall or the face. Joints cut the excavation at any angle; where one
     makes the surface itself it is a large face."""
-    from scipy.spatial import cKDTree
-
     small = np.flatnonzero(np.asarray(areas) < max_area_m2)
     flagged = np.zeros(len(areas), bool)
     if len(small):
-        rng = np.random.default_rng(seed)
-        sub = xyz[rng.random(len(xyz)) < sample_share]
-        tree = cKDTree(sub)
+        keep, tree = cloud_sample(xyz, sample_share, seed)
+        sub = xyz[keep]
         cos_a = np.cos(np.radians(angle_deg))
         for i, nb in zip(small, tree.query_ball_point(np.asarray(centroids)[small], scale_m)):
             if len(nb) < 10:
@@ -785,6 +782,78 @@ def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray,
             surf = np.linalg.eigh(q.T @ q)[1][:, 0]
             flagged[i] = abs(float(surf @ normals[i])) >= cos_a
     return flagged
+
+
+def cloud_sample(xyz: np.ndarray, share: float, seed: int = 0):
+    """A seeded ``share`` of the cloud (N, 3) for neighbourhood statistics at the plane
+    scale -> (indices (M,), cKDTree over xyz[indices])."""
+    from scipy.spatial import cKDTree
+
+    keep = np.flatnonzero(np.random.default_rng(seed).random(len(xyz)) < share)
+    return keep, cKDTree(xyz[keep])
+
+
+def along_outline(outline: np.ndarray, step_m: float, max_points: int) -> np.ndarray:
+    """Points (M, 3) spaced evenly along the closed polygon ``outline`` (V, 3), about
+    ``step_m`` apart and at most ``max_points`` (a cell outline's vertices are its corners)."""
+    ring = np.vstack([outline, outline[:1]])
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ring, axis=0), axis=1))])
+    if cum[-1] <= 0:
+        return outline[:1]
+    at = np.linspace(0.0, cum[-1], min(max_points, max(3, int(np.ceil(cum[-1] / step_m)))), endpoint=False)
+    return np.stack([np.interp(at, cum, ring[:, k]) for k in range(3)], axis=1)
+
+
+def edge_sharpness(xyz: np.ndarray, curvature: np.ndarray, fits: list, radius_m: float,
+                   sample_share: float = 0.1, max_points: int = 40, min_points: int = 10,
+                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """How much more curved the surface along each plane's outline is than the plane.
+
+    xyz (N, 3) processed cloud (local frame), curvature (N,) its lambda3 / sum(lambda) at
+    the support radius; fits: PlaneFit with global ``idx`` and an ``outline`` (V, 3). Over
+    a seeded ``sample_share`` of the cloud: the median curvature of the points within
+    ``radius_m`` of up to ``max_points`` points spaced evenly along the outline (the
+    plane's own left out), over the median curvature of the plane's own points. A joint
+    face ends at an edge (another joint, a step, broken rock) whose points straddle two
+    surfaces; a sprayed liner rounds its edges, so the ratio stays near 1-2.
+    -> (sharpness (P,), own median curvature (P,)); NaN where fewer than ``min_points``
+    points lie along the outline or on the plane."""
+    keep, tree = cloud_sample(xyz, sample_share, seed)
+    owner = np.full(len(xyz), -1, dtype=np.int64)
+    for i, f in enumerate(fits):
+        owner[f.idx] = i
+    owner, curv = owner[keep], curvature[keep]
+    order = np.argsort(owner, kind="stable")
+    bounds = np.searchsorted(owner[order], np.arange(len(fits) + 1))
+    sharp, own = np.full(len(fits), np.nan), np.full(len(fits), np.nan)
+    for i, f in enumerate(fits):
+        mine = order[bounds[i]:bounds[i + 1]]
+        if f.outline is None or len(f.outline) == 0 or len(mine) < min_points:
+            continue
+        pts = along_outline(f.outline, radius_m, max_points)
+        nb = np.unique(np.concatenate(tree.query_ball_point(pts, radius_m)).astype(np.int64))
+        nb = nb[owner[nb] != i]
+        if len(nb) < min_points:
+            continue
+        own[i] = float(np.median(curv[mine]))
+        sharp[i] = float(np.median(curv[nb])) / max(own[i], 1e-9)
+    return sharp, own
+
+
+def rounded_share(sharp: np.ndarray, own: np.ndarray, areas: np.ndarray, labels: np.ndarray, nsets: int,
+                  min_sharpness: float, max_own_curvature: float) -> np.ndarray:
+    """(K,) share of each set's plane area on planes that end in rounded edges: sharp (P,)
+    under ``min_sharpness`` where their own curvature own (P,) is at most
+    ``max_own_curvature`` (noisier planes, and those with nothing measured along their
+    outline, count as not rounded). areas (P,) m2, labels (P,) set per plane, -1 none."""
+    labels = np.asarray(labels)
+    on = labels >= 0
+    a = np.asarray(areas, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        rounded = on & (sharp < min_sharpness) & (own <= max_own_curvature)
+    total = np.bincount(labels[on], weights=a[on], minlength=nsets)[:nsets]
+    part = np.bincount(labels[rounded], weights=a[rounded], minlength=nsets)[:nsets]
+    return np.where(total > 0, part / np.maximum(total, 1e-12), 0.0)
 
 
 def surface_patch_share(patch: np.ndarray, labels: np.ndarray, nsets: int) -> np.ndarray:
@@ -1091,7 +1160,9 @@ def planes_stage(ctx, cfg) -> None:
     planes (``mixture_planes``); sets without planes, or whose planes cover less than
     cfg.min_set_area_share of all plane area, or more than cfg.surface_patch_share of
     whose planes are small patches along the excavation surface (``surface_patch_share``),
-    are dropped (and the rest renumbered by plane area)."""
+    or more than cfg.max_rounded_share of whose plane area is on planes that end in rounded
+    edges (``edge_sharpness``, ``rounded_share``: a sprayed liner), are dropped (and the
+    rest renumbered by plane area)."""
     from compute.errors import InputError
     from compute.model import Plane
 
@@ -1123,6 +1194,12 @@ def planes_stage(ctx, cfg) -> None:
         share = surface_patch_share(_patches(xyz, fits, pa, cfg), lab, nsets)
         patches = [k for k in keep if share[k] > cfg.surface_patch_share]
         keep = [k for k in keep if k not in patches]
+    rounded = []
+    if fits and cfg.max_rounded_share < 1 and keep and ctx.curvature is not None:
+        share = rounded_share(*edge_sharpness(xyz, ctx.curvature, fits, r), pa, lab, nsets,
+                              cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
+        rounded = [(k, share[k]) for k in keep if share[k] > cfg.max_rounded_share]
+        keep = [k for k in keep if share[k] <= cfg.max_rounded_share]
     plane_id = np.full(len(xyz), -1, dtype=np.int32)
     new_set_id = np.full(len(xyz), -1, dtype=np.int32)
     sets, planes = [], []
@@ -1154,7 +1231,14 @@ def planes_stage(ctx, cfg) -> None:
             f"pole cluster {float(dip):.0f}/{float(dd):03.0f} dropped: over {cfg.surface_patch_share:.0%} of its "
             f"planes are patches under {cfg.surface_patch_area_m2} m2 along the excavation surface (wall or face "
             f"texture, not a joint set)")
-    dropped = nsets - len(sets) - len(patches)
+    for k, share in rounded:
+        dip, dd = ori.normal_to_dip_dd(pmeans[k])
+        ctx.result.messages.append(
+            f"pole cluster {float(dip):.0f}/{float(dd):03.0f} dropped: {share:.0%} of its plane area is on planes "
+            f"that end in rounded edges (the surface along their outlines under {cfg.min_edge_sharpness:g} x as "
+            f"curved as the plane, where a joint face ends at an edge): a sprayed liner or another smooth "
+            f"surface, not a joint set")
+    dropped = nsets - len(sets) - len(patches) - len(rounded)
     if dropped:
         ctx.result.messages.append(
             f"{dropped} pole cluster(s) dropped: no joint plane of at least {min_pts} points, or "

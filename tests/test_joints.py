@@ -639,3 +639,64 @@ def test_fit_plane_equals_its_reference():
         (c, n, rms), (cr, nr, rmsr) = fit_plane(p), fit_plane_reference(p)
         assert np.allclose(c, cr, rtol=0, atol=1e-9) and n[2] >= 0
         assert np.allclose(n, nr, rtol=0, atol=1e-9) and rms == pytest.approx(rmsr, rel=1e-9, abs=1e-12)
+
+
+def test_edge_sharpness_tells_a_joint_face_from_a_sprayed_one():
+    """A flat top bounded by 40 deg slopes: bare (a joint face ending at block edges) and
+    with its edges rounded at 5 cm (as a sprayed liner is): the surface along the first
+    outline is far more curved than the face, along the second barely; and the features
+    of both are computed as the pipeline does (support radius 6 cm, 2 mm noise)."""
+    from compute.features import compute_features
+    from compute.joints import PlaneFit, edge_sharpness, fit_plane, outline_cells
+    from scipy.ndimage import gaussian_filter
+
+    step, t = 0.0125, np.tan(np.radians(40))
+    g = np.arange(-1.0, 1.0 + step / 2, step)
+    U, V = np.meshgrid(g, g, indexing="ij")
+    top = -t * np.maximum(np.maximum(np.abs(U), np.abs(V)) - 0.4, 0)
+    rng = np.random.default_rng(5)
+    out = []
+    for z in (top, gaussian_filter(top, 0.05 / step, mode="nearest")):
+        xyz = np.c_[U.ravel(), V.ravel(), z.ravel() + rng.normal(0, 0.002, z.size)]
+        curv = compute_features(xyz, 0.06).curvature
+        idx = np.flatnonzero((np.maximum(np.abs(xyz[:, 0]), np.abs(xyz[:, 1])) < 0.36) & (curv < 0.02))
+        c, n, _ = fit_plane(xyz[idx])
+        outline, _ = outline_cells(xyz[idx, :2], 0.015)
+        fit = PlaneFit(idx, c, n, 0.0, outline=np.c_[outline, np.full(len(outline), c[2])])
+        sharp, own = edge_sharpness(xyz, curv, [fit], 0.06, sample_share=1.0)
+        out.append(sharp[0])
+        assert own[0] < 0.01
+    lim = JointPlanesConfig().min_edge_sharpness  # 3.5: bare 6.9, rounded 1.9
+    assert out[0] > 1.5 * lim and out[1] < lim / 1.5, out
+
+
+def test_rounded_share_counts_unmeasured_and_noisy_planes_as_not_rounded():
+    from compute.joints import rounded_share
+
+    sharp = np.array([1.5, 1.5, np.nan, 10.0, 1.2, 1.8])
+    own = np.array([0.003, 0.003, np.nan, 0.003, 0.02, 0.003])  # plane 4: too noisy to tell
+    areas = np.array([1.0, 1.0, 2.0, 4.0, 1.0, 3.0])
+    labels = np.array([0, 0, 0, 1, 1, -1])
+    share = rounded_share(sharp, own, areas, labels, 2, 2.5, 0.01)
+    assert np.allclose(share, [0.5, 0.0])
+
+
+@pytest.mark.slow
+def test_all_shotcrete_drive_gives_no_sets_and_says_why(tmp_path):
+    """A simulated drive sprayed all over (``shotcrete_fraction`` 1): the liner over the
+    blocks keeps their faces, but rounds their edges, so no set."""
+    from compute.pipeline import default_config, run_pipeline
+    from compute.plyio import write_ply
+    from compute.synthetic.config import SimConfig
+    from compute.synthetic.simulate import simulate
+
+    sim = simulate(SimConfig.small(seed=7, shotcrete_fraction=1.0, shotcrete_round_m=0.05))
+    p = tmp_path / "scan.ply"
+    write_ply(p, {"x": sim.xyz[:, 0], "y": sim.xyz[:, 1], "z": sim.xyz[:, 2]})
+    cfg = default_config()
+    for name in ("bolts", "assessment", "reports", "usd"):
+        getattr(cfg, name).enabled = False
+    r, _ = run_pipeline(p, None, cfg, stop_after="joint_planes")
+    assert r.sets == [] and r.planes == []
+    assert any("end in rounded edges" in m for m in r.messages), r.messages
+    assert any("no joint sets" in m for m in r.messages)
