@@ -334,7 +334,7 @@ def test_sprayed_liner_covers_the_rock_follows_a_block_and_rounds_its_edges():
     block = (np.abs(S - 2) < 0.6) & (np.abs(T - 2) < 0.6)
     depth = np.where(block, 0.0, 0.3)
     thick = np.full_like(depth, 0.05)
-    liner = sprayed_depth(depth, depth, thick, res)
+    liner = sprayed_depth(depth, depth, thick, res, round_m=0.05)
     cover = depth - liner
     assert cover.min() >= 0.02 - 1e-12
     centre = (np.abs(S - 2) < 0.3) & (np.abs(T - 2) < 0.3)

@@ -34,8 +34,8 @@ def config_from_args(args):
 
     over = {"fabric": FABRICS[args.fabric], "bolts": not args.no_bolts,
             "distractors": not args.no_distractors, "closed_face": not args.open_end}
-    for opt, key in (("shotcrete", "shotcrete_fraction"), ("shotcrete_round", "shotcrete_round_m"), ("length", "length_m"),
-                     ("width", "width_m"), ("height", "height_m"), ("trend", "trend_deg"),
+    for opt, key in (("shotcrete", "shotcrete_fraction"), ("shotcrete_round", "shotcrete_round_m"),
+                     ("length", "length_m"), ("width", "width_m"), ("height", "height_m"), ("trend", "trend_deg"),
                      ("stations", "stations"), ("step", "angular_step_deg"),
                      ("noise", "range_noise_m"), ("offset", "offset")):
         val = getattr(args, opt)

@@ -126,7 +126,7 @@ def _step_walls(xyz, tris, d, tri_plane, sprayed, within_deg: float) -> np.ndarr
 
 
 def sprayed_depth(depth: np.ndarray, rock: np.ndarray, thick: np.ndarray, res: float,
-                  fill_m: float = 0.12, round_m: float = 0.05, min_cover_m: float = 0.02) -> np.ndarray:
+                  fill_m: float = 0.12, round_m: float = 0.0, min_cover_m: float = 0.02) -> np.ndarray:
     """Depth (ns, nt) along the rays of a sprayed liner over rock at ``rock`` (ns, nt) m.
 
     depth: the breakout depth without roughness (ns, nt); thick: nominal thickness (ns, nt)
@@ -157,7 +157,7 @@ def _surface(rng, cfg, frame, planes, p0, d, shape, res, base_class, barrels) ->
     if barrels is not None:
         hb = _half_barrels(rng, *barrels, res)
         disp = disp + np.where((kind == 1).reshape(shape), hb, 0.0)
-    # shotcrete: a layer ~5 cm inside the rock surface that fills the relief and rounds edges
+    # shotcrete: a layer ~5 cm inside the rock surface that fills the relief (``sprayed_depth``)
     mask = fraction_mask(smooth_field(rng, shape, 1.2 / res), cfg.shotcrete_fraction)
     if base_class == "face" and cfg.shotcrete_fraction < 1.0:
         mask = np.zeros(shape)  # the fresh face is not sprayed, unless no rock is left bare
