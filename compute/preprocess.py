@@ -10,6 +10,8 @@ Pure functions: ``voxel_grid`` (and its plain ``voxel_grid_reference``), ``stati
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from compute.errors import InputError
@@ -257,11 +259,29 @@ def cloth_floor(xyz: np.ndarray, resolution: float, iterations: int = 500, thres
     csf.params.time_step = 0.65
     csf.setPointCloud(np.ascontiguousarray(xyz, dtype=np.float64))
     ground, rest = CSF.VecInt(), CSF.VecInt()
-    with threadpool_limits(1, user_api="openmp"):
+    with threadpool_limits(1, user_api="openmp"), _stdout_to_null():
         csf.do_filtering(ground, rest, False)
     mask = np.zeros(len(xyz), dtype=bool)
     mask[_vec_int_array(ground)] = True
     return mask
+
+
+@contextmanager
+def _stdout_to_null():
+    """File descriptor 1 goes to /dev/null meanwhile: CSF's C++ prints its steps there
+    ("[0] Configuring terrain...") with no option to stop it, under ``run -q`` too."""
+    import os
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _vec_int_array(v) -> np.ndarray:

@@ -187,6 +187,17 @@ def test_wall_foot_gives_back_the_lowest_half_metre_of_the_walls():
     assert back[:n][flat].mean() < 0.002 and back[:n][on_pile].mean() < 0.02
 
 
+def test_cloth_floor_prints_nothing_and_stdout_works_after(capfd):
+    """CSF's C++ steps ("[0] Configuring terrain...") used to reach stdout under `run -q`."""
+    rng = np.random.default_rng(3)
+    xyz = np.c_[rng.uniform(0, 4, (4000, 2)), 0.02 * rng.standard_normal(4000)]
+    print("before", flush=True)
+    assert cloth_floor(xyz, resolution=0.5, iterations=50, threshold=0.3).mean() > 0.9
+    print("after", flush=True)
+    out = capfd.readouterr().out
+    assert out == "before\nafter\n", out
+
+
 def test_cloth_floor_is_deterministic():
     # a rough floor with many points near the class threshold: CSF's multi-threaded cloth
     # update gave a different floor on every run here (45.7 k..46.9 k of 100 k points)
