@@ -683,8 +683,9 @@ def test_rounded_share_counts_unmeasured_and_noisy_planes_as_not_rounded():
 
 @pytest.mark.slow
 def test_all_shotcrete_drive_gives_no_sets_and_says_why(tmp_path):
-    """A simulated drive sprayed all over (``shotcrete_fraction`` 1): the liner over the
-    blocks keeps their faces, but rounds their edges, so no set."""
+    """A simulated drive sprayed all over (``shotcrete_fraction`` 1) by a liner that rounds
+    its edges (``shotcrete_round_m`` 0.05): over the blocks it keeps their faces, but not
+    their edges, so no set."""
     from compute.pipeline import default_config, run_pipeline
     from compute.plyio import write_ply
     from compute.synthetic.config import SimConfig
