@@ -760,7 +760,7 @@ def largest_joint_share(normals: np.ndarray, centroids: np.ndarray, areas: np.nd
 
 def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray,
                     max_area_m2: float = 0.15, angle_deg: float = 8.0, scale_m: float = 1.0,
-                    sample_share: float = 0.1, seed: int = 0) -> np.ndarray:
+                    sample_share: float = 0.1, seed: int = 0, sample: tuple | None = None) -> np.ndarray:
     """(P,) bool: the planes that are small patches along the excavation surface.
 
     xyz (N, 3) processed cloud; centroids, normals (P, 3), areas (P,) m2. A plane under
@@ -768,11 +768,12 @@ def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray,
     normal at its centroid (smallest principal axis of a seeded ``sample_share`` of the
     points within ``scale_m``) is such a patch: flat bits of broken rock on a
     smooth-blasted wall or the face. Joints cut the excavation at any angle; where one
-    makes the surface itself it is a large face."""
+    makes the surface itself it is a large face. ``sample``: ``cloud_sample(xyz,
+    sample_share, seed)`` when the caller has it already."""
     small = np.flatnonzero(np.asarray(areas) < max_area_m2)
     flagged = np.zeros(len(areas), bool)
     if len(small):
-        keep, tree = cloud_sample(xyz, sample_share, seed)
+        keep, tree = sample or cloud_sample(xyz, sample_share, seed)
         sub = xyz[keep]
         cos_a = np.cos(np.radians(angle_deg))
         for i, nb in zip(small, tree.query_ball_point(np.asarray(centroids)[small], scale_m)):
@@ -806,7 +807,7 @@ def along_outline(outline: np.ndarray, step_m: float, max_points: int) -> np.nda
 
 def edge_sharpness(xyz: np.ndarray, curvature: np.ndarray, fits: list, radius_m: float,
                    sample_share: float = 0.1, max_points: int = 40, min_points: int = 10,
-                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                   seed: int = 0, sample: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How much more curved the surface along each plane's outline is than the plane.
 
     xyz (N, 3) processed cloud (local frame), curvature (N,) its lambda3 / sum(lambda) at
@@ -817,8 +818,9 @@ def edge_sharpness(xyz: np.ndarray, curvature: np.ndarray, fits: list, radius_m:
     face ends at an edge (another joint, a step, broken rock) whose points straddle two
     surfaces; a sprayed liner rounds its edges, so the ratio stays near 1-2.
     -> (sharpness (P,), own median curvature (P,)); NaN where fewer than ``min_points``
-    points lie along the outline or on the plane."""
-    keep, tree = cloud_sample(xyz, sample_share, seed)
+    points lie along the outline or on the plane. ``sample``: ``cloud_sample(xyz,
+    sample_share, seed)`` when the caller has it already."""
+    keep, tree = sample or cloud_sample(xyz, sample_share, seed)
     owner = np.full(len(xyz), -1, dtype=np.int64)
     for i, f in enumerate(fits):
         owner[f.idx] = i
@@ -826,12 +828,16 @@ def edge_sharpness(xyz: np.ndarray, curvature: np.ndarray, fits: list, radius_m:
     order = np.argsort(owner, kind="stable")
     bounds = np.searchsorted(owner[order], np.arange(len(fits) + 1))
     sharp, own = np.full(len(fits), np.nan), np.full(len(fits), np.nan)
-    for i, f in enumerate(fits):
+    todo = [i for i, f in enumerate(fits) if f.outline is not None and len(f.outline)
+            and bounds[i + 1] - bounds[i] >= min_points]
+    pts = [along_outline(fits[i].outline, radius_m, max_points) for i in todo]
+    if not todo:
+        return sharp, own
+    hits = tree.query_ball_point(np.concatenate(pts), radius_m, workers=-1)  # one query for all planes
+    ends = np.cumsum([len(p) for p in pts])
+    for i, a, b in zip(todo, np.concatenate([[0], ends[:-1]]), ends):
         mine = order[bounds[i]:bounds[i + 1]]
-        if f.outline is None or len(f.outline) == 0 or len(mine) < min_points:
-            continue
-        pts = along_outline(f.outline, radius_m, max_points)
-        nb = np.unique(np.concatenate(tree.query_ball_point(pts, radius_m)).astype(np.int64))
+        nb = np.unique(np.concatenate(hits[a:b]).astype(np.int64))
         nb = nb[owner[nb] != i]
         if len(nb) < min_points:
             continue
@@ -1095,10 +1101,11 @@ def _members(label: np.ndarray, keys: np.ndarray) -> dict[int, np.ndarray]:
     return {int(k): order[a:b] for k, a, b in zip(keys, lo, hi)}
 
 
-def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg) -> np.ndarray:
+def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg, sample: tuple | None = None) -> np.ndarray:
     """``surface_patches`` of the fitted planes with cfg's options -> (P,) bool."""
     return surface_patches(xyz, np.array([f.centroid for f in fits]), np.array([f.normal for f in fits]), areas,
-                           cfg.surface_patch_area_m2, cfg.surface_patch_angle_deg, cfg.surface_scale_m)
+                           cfg.surface_patch_area_m2, cfg.surface_patch_angle_deg, cfg.surface_scale_m,
+                           sample=sample)
 
 
 def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
@@ -1190,13 +1197,15 @@ def planes_stage(ctx, cfg) -> None:
             if area[k] > 0 and area[k] >= cfg.min_set_area_share * total
             and largest[k] >= cfg.min_set_plane_area_m2]
     patches = []
+    # both tests' seeded 10 % of the cloud
+    sample = cloud_sample(xyz, 0.1) if fits and keep and min(cfg.surface_patch_share, cfg.max_rounded_share) < 1 else None
     if fits and cfg.surface_patch_share < 1 and keep:
-        share = surface_patch_share(_patches(xyz, fits, pa, cfg), lab, nsets)
+        share = surface_patch_share(_patches(xyz, fits, pa, cfg, sample), lab, nsets)
         patches = [k for k in keep if share[k] > cfg.surface_patch_share]
         keep = [k for k in keep if k not in patches]
     rounded = []
     if fits and cfg.max_rounded_share < 1 and keep and ctx.curvature is not None:
-        share = rounded_share(*edge_sharpness(xyz, ctx.curvature, fits, r), pa, lab, nsets,
+        share = rounded_share(*edge_sharpness(xyz, ctx.curvature, fits, r, sample=sample), pa, lab, nsets,
                               cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
         rounded = [(k, share[k]) for k in keep if share[k] > cfg.max_rounded_share]
         keep = [k for k in keep if share[k] <= cfg.max_rounded_share]
