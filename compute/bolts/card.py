@@ -19,6 +19,7 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
 
     # a run continued with --init carries its earlier stages: render the whole chain
     from compute.bolts.train import stages_of
+    from compute.synthetic import SimConfig
 
     stages = stages_of(meta)
     hist, e0 = [], 0
@@ -35,6 +36,8 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
             c += f" --hard-neg-ratio {st['hard_neg_ratio']} --hard-min-points {st['hard_min_points']}"
         if st.get("hard_pos_ratio"):
             c += f" --hard-pos-ratio {st['hard_pos_ratio']} --hard-pos-recall {st['hard_pos_recall']}"
+        if st.get("shotcrete_round_m") != SimConfig.shotcrete_round_m:
+            c += f" --shotcrete-round {st['shotcrete_round_m']:g}"
         c += " --init <previous weights>" if k else ""
         if not st["prefilter"]:
             return c + "   # curvature ROIs (before the prefilter)"
@@ -107,7 +110,8 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
 ## Data
 - Simulator (`compute.synthetic`), short drives (`SimConfig.small`) scanned at the
   paper-sized preset's density (angular step drawn per seed in 0.10-0.16 deg), all
-  distractors on. Last run: training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
+  distractors on, the sprayed liner rounded at {stages[-1]['shotcrete_round_m']:g} m (`--shotcrete-round`; 0: it copies the
+  rock's creases). Last run: training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
   {', '.join(map(str, meta['val_seeds']))}; both disjoint from the evaluation seeds
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar

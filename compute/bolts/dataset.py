@@ -30,16 +30,27 @@ class ScanRois:
     clean_bolt: np.ndarray
 
 
-def training_sim_config(seed: int, kind: str = "train"):
+def training_sim_config(seed: int, kind: str = "train", shotcrete_round_m: float | None = None):
     """Simulator config for a training/validation seed: a short drive scanned at the
-    density of the paper-sized preset (angular step varied per seed), distractors on."""
+    density of the paper-sized preset (angular step varied per seed), distractors on.
+    ``shotcrete_round_m``: the liner's rounding (m; None: the simulator's default)."""
     from compute.synthetic import SimConfig
 
+    liner = {} if shotcrete_round_m is None else {"shotcrete_round_m": float(shotcrete_round_m)}
     if kind == "paper":
-        return SimConfig.paper(seed)
+        return SimConfig.paper(seed, **liner)
     rng = np.random.default_rng(seed)
     step = float(rng.uniform(0.1, 0.16))
-    return SimConfig.small(seed, angular_step_deg=step, distractors=True)
+    return SimConfig.small(seed, angular_step_deg=step, distractors=True, **liner)
+
+
+def liner_tag(shotcrete_round_m: float | None) -> str:
+    """'' for the simulator's default liner, else '_round{M}' (cache file names)."""
+    from compute.synthetic import SimConfig
+
+    if shotcrete_round_m is None or float(shotcrete_round_m) == SimConfig.shotcrete_round_m:
+        return ""
+    return f"_round{float(shotcrete_round_m):g}"
 
 
 def prepare_scan(xyz_input: np.ndarray, labels: dict, gt, pipeline_cfg=None):
@@ -71,11 +82,13 @@ def prepare_scan(xyz_input: np.ndarray, labels: dict, gt, pipeline_cfg=None):
     return ctx, cls, bid
 
 
-def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
+def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None,
+                  shotcrete_round_m: float | None = None) -> dict:
     """Simulate seed (or use ``sim``) and preprocess it: the bolt stage's inputs plus the
     labels -> dict of arrays (local frame) and ``gt_bolts`` (GTBolt list, local frame).
-    With ``cache`` (a folder) the arrays are kept in CACHE/{kind}_{seed}_prepared.npz, so
-    that ROIs can be cut again (another candidate filter) without simulating again."""
+    With ``cache`` (a folder) the arrays are kept in CACHE/{kind}_{seed}[_round{M}]_prepared_v4.npz,
+    so that ROIs can be cut again (another candidate filter) without simulating again.
+    ``shotcrete_round_m``: the simulated liner (``training_sim_config``)."""
     import dataclasses
     import json
     from pathlib import Path
@@ -83,8 +96,9 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
     from compute.model import GTBolt
 
     # v2: scans of the simulator whose step walls give no returns (4612c34); v3: with the
-    # points outlier removal dropped (``outlier_xyz``, for bolts.bar_count_removed)
-    f = None if cache is None else Path(cache) / f"{kind}_{seed}_prepared_v3.npz"
+    # points outlier removal dropped (``outlier_xyz``, for bolts.bar_count_removed); v4: the
+    # simulator's liner rounds its edges (``SimConfig.shotcrete_round_m`` 0.05)
+    f = None if cache is None else Path(cache) / f"{kind}_{seed}{liner_tag(shotcrete_round_m)}_prepared_v4.npz"
     if f is not None and f.is_file() and sim is None:
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files if k != "gt_json"}
@@ -93,7 +107,7 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
     if sim is None:
         from compute.synthetic import simulate
 
-        sim = simulate(training_sim_config(seed, kind))
+        sim = simulate(training_sim_config(seed, kind, shotcrete_round_m))
     ctx, cls, bid = prepare_scan(sim.xyz, sim.labels, sim.gt)
     off = ctx.offset
     gts = [dataclasses.replace(g, head=list(np.asarray(g.head) - off), collar=list(np.asarray(g.collar) - off),
@@ -114,12 +128,13 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None) -> dict:
     return d
 
 
-def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None, cache=None) -> ScanRois:
+def scan_rois(seed: int, bolts_cfg, kind: str = "train", sim=None, cache=None,
+              shotcrete_round_m: float | None = None) -> ScanRois:
     """Simulate seed (or use ``sim``), preprocess (cached in ``cache``, see
     ``prepared_scan``), cut and label the ROIs with the candidate filter of ``bolts_cfg``."""
     from compute.bolts.stage import candidates_and_rois
 
-    d = prepared_scan(seed, kind, cache, sim)
+    d = prepared_scan(seed, kind, cache, sim, shotcrete_round_m)
     cls, bid = d["clean_class"], d["clean_bolt"]
     _, rois = candidates_and_rois(d["xyz"], d["curvature"], d["clean_xyz"], bolts_cfg, d["linearity"],
                                   d["outlier_xyz"])

@@ -67,9 +67,12 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="range of the share of points a thinned ROI keeps")
     p.add_argument("--protrusion", action="store_true",
                    help="ROIs also from the protrusion candidates (bolts.protrusion, off by default)")
+    p.add_argument("--shotcrete-round", type=float, default=None, metavar="M",
+                   help="simulate the drives with this liner rounding (m, as `simulate --shotcrete-round`; "
+                        "default: the simulator's, 0.05)")
 
 
-STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio", "protrusion")
+STAGE_KEYS = ("train_seeds", "val_seeds", "prefilter", "neg_ratio", "protrusion", "shotcrete_round_m")
 HARD_KEYS = ("hard_neg_ratio", "hard_min_points", "hard_pos_ratio", "hard_pos_recall")  # a stage recorded without them mined nothing
 
 
@@ -89,6 +92,18 @@ def _thin(args) -> tuple[float, float, float] | None:
     return p, lo, hi
 
 
+def _liner(args) -> float:
+    """The liner rounding (m) of --shotcrete-round, the simulator's default when not given."""
+    from compute.errors import InputError
+    from compute.synthetic import SimConfig
+
+    m = getattr(args, "shotcrete_round", None)
+    m = SimConfig.shotcrete_round_m if m is None else float(m)
+    if not 0.0 <= m <= 0.5:
+        raise InputError(f"--shotcrete-round={m}: expected 0..0.5 m")
+    return m
+
+
 def stages_of(pm: dict) -> list[dict]:
     """Every training run behind the weights whose metadata is ``pm``, oldest first: its
     earlier stages, then its own run. Each stage carries its epochs, lr, history and
@@ -96,6 +111,7 @@ def stages_of(pm: dict) -> list[dict]:
     the weights file that carried it (``prefilter`` False: it predates the prefilter)."""
     own = {k: pm.get(k) for k in STAGE_KEYS}
     own["prefilter"] = bool(pm.get("prefilter", False))
+    own["shotcrete_round_m"] = float(pm.get("shotcrete_round_m", 0.0))  # not recorded: before the rounded liner
     no_hard = {"hard_neg_ratio": 0.0, "hard_min_points": None, "hard_pos_ratio": 0.0, "hard_pos_recall": None}
     out = []
     for st in list(pm.get("stages") or []):
@@ -125,18 +141,22 @@ def candidate_key(bcfg) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
-def load_seed(seed: int, cache: Path, bcfg, kind: str = "train") -> dict:
-    """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached)."""
+def load_seed(seed: int, cache: Path, bcfg, kind: str = "train", shotcrete_round_m: float | None = None) -> dict:
+    """Compact labelled ROIs of one seed: pool xyz/feat/class and ROI member lists (cached).
+    ``shotcrete_round_m``: the simulated liner (None: the simulator's default)."""
     import numpy as np
 
-    f = cache / f"{kind}_{seed}_{candidate_key(bcfg)}_v6.npz"  # v6: cut from prepared_v3 scans
+    from compute.bolts.dataset import liner_tag
+
+    # v7: cut from prepared_v4 scans (the liner in the name)
+    f = cache / f"{kind}_{seed}{liner_tag(shotcrete_round_m)}_{candidate_key(bcfg)}_v7.npz"
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         d = {k: z[k] for k in z.files}
     else:
         from compute.bolts.dataset import candidate_recall, scan_rois
 
-        s = scan_rois(seed, bcfg, kind, cache=cache)
+        s = scan_rois(seed, bcfg, kind, cache=cache, shotcrete_round_m=shotcrete_round_m)
         lens = np.array([len(m) for m in s.rois.members], dtype=np.int64)
         d = {
             "pool_xyz": s.rois.pool_xyz.astype(np.float32), "pool_feat": s.rois.pool_feat,
@@ -443,14 +463,16 @@ def main(args: argparse.Namespace) -> int:
     if args.epochs < 1:
         raise InputError(f"--epochs={args.epochs} must be >= 1")
     bcfg = BoltsConfig(protrusion=bool(getattr(args, "protrusion", False)))
+    liner = _liner(args)
     cache = Path(args.cache)
     t0 = time.perf_counter()
     tr = []
     for s in seeds:
-        tr.append(load_seed(s, cache, bcfg))
+        tr.append(load_seed(s, cache, bcfg, shotcrete_round_m=liner))
         print(f"seed {s}: {len(tr[-1]['lens'])} ROIs ({time.perf_counter() - t0:.0f} s)", flush=True)
     # the prefilter leaves ~10 bolt-free ROIs per bolt ROI: validate on every ROI then
-    va = [load_seed(s, cache, bcfg) if bcfg.prefilter else val_subset(load_seed(s, cache, bcfg)) for s in val_seeds]
+    va = [load_seed(s, cache, bcfg, shotcrete_round_m=liner) for s in val_seeds]
+    va = va if bcfg.prefilter else [val_subset(d) for d in va]
     t_data = time.perf_counter() - t0
     t1 = time.perf_counter()
     pos = sum(len(roi_split(d)[0]) for d in tr)
@@ -480,7 +502,7 @@ def main(args: argparse.Namespace) -> int:
             "hard_pos_ratio": args.hard_pos_ratio,
             "hard_pos_recall": args.hard_pos_recall if args.hard_pos_ratio > 0 else None, **mine_stats,
             "thin": list(thin) if thin else None,
-            "candidate_key": candidate_key(bcfg),
+            "candidate_key": candidate_key(bcfg), "shotcrete_round_m": liner,
         }
 
     def checkpoint(model, hist, pw):  # a usable weights file after every epoch

@@ -186,7 +186,7 @@ def detection_features(geoms, probs, protrusion_only, caps, cloud: np.ndarray) -
 
 
 # ---- fitting -----------------------------------------------------------------------------
-def seed_rows(seed: int, cache: Path, bcfg) -> tuple[np.ndarray, np.ndarray]:
+def seed_rows(seed: int, cache: Path, bcfg, shotcrete_round_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(features (B, F), is a true bolt (B,) bool) of every detection that passes the
     geometry tests on training seed ``seed`` (prepared scan from ``cache``), the score
     thresholds off; true = matched one-to-one to a ground-truth bolt like ``rocksupport score``."""
@@ -196,7 +196,7 @@ def seed_rows(seed: int, cache: Path, bcfg) -> tuple[np.ndarray, np.ndarray]:
     from compute.bolts.stage import detect
     from compute.score import ScoreConfig, match_bolts
 
-    d = prepared_scan(seed, "train", cache)
+    d = prepared_scan(seed, "train", cache, shotcrete_round_m=shotcrete_round_m)
     cfg = dataclasses.replace(bcfg, verifier=False, min_bolt_score=0.0, protrusion_min_bolt_score=0.0)
     det = detect(d["xyz"], d["curvature"], d["clean_xyz"], cfg, linearity=d["linearity"], removed_xyz=d["outlier_xyz"])
     y = np.zeros(len(det.bolts), bool)
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
     from compute.atomic import atomic_write_text
     from compute.bolts.evaluate import is_eval_seed
     from compute.bolts.stage import check_models
-    from compute.bolts.train import _seeds
+    from compute.bolts.train import _liner, _seeds
     from compute.errors import InputError
     from compute.pipeline_cli import read_config
 
@@ -255,6 +255,9 @@ def main(argv=None) -> int:
                    help="options JSON {stage: {option: value}} as for `rocksupport run`; its bolts options "
                         "(e.g. {\"bolts\": {\"weights\": \"new.pt\"}}: a verifier for another segmenter) "
                         "decide the detections fitted")
+    p.add_argument("--shotcrete-round", type=float, default=None, metavar="M",
+                   help="simulate the drives with this liner rounding (m; default: the simulator's, 0.05; "
+                        "the committed verifier: 0, the creased liner)")
     a = p.parse_args(argv)
     try:
         seeds = _seeds(a.seeds)
@@ -263,6 +266,7 @@ def main(argv=None) -> int:
                              "of at least 2 leaves")
         if any(is_eval_seed(s) for s in seeds):
             raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
+        liner = _liner(a)
         bcfg = dataclasses.replace(read_config(a.config).bolts, verifier=False)
         check_models(bcfg)
     except InputError as e:
@@ -270,13 +274,13 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     Xs, ys = [], []
     for s in seeds:
-        X, y = seed_rows(s, Path(a.cache), bcfg)
+        X, y = seed_rows(s, Path(a.cache), bcfg, liner)
         Xs.append(X)
         ys.append(y)
         print(f"seed {s}: {len(y)} detections, {int(y.sum())} true ({time.perf_counter() - t0:.0f} s)", flush=True)
     X, y = np.concatenate(Xs), np.concatenate(ys)
     v = fit(X, y, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()),
-                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion)},
+                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion), "shotcrete_round_m": liner},
             max_iter=a.max_iter, max_leaf_nodes=a.max_leaf_nodes)
     atomic_write_text(a.out, v.to_json() + "\n")
     print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true), {len(v.trees)} trees "
