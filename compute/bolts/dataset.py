@@ -97,7 +97,7 @@ def prepared_scan(seed: int, kind: str = "train", cache=None, sim=None,
 
     # v2: scans of the simulator whose step walls give no returns (4612c34); v3: with the
     # points outlier removal dropped (``outlier_xyz``, for bolts.bar_count_removed); v4: the
-    # simulator's liner rounds its edges (``SimConfig.shotcrete_round_m`` 0.05)
+    # liner in the name (``liner_tag``; the simulator's default rounds its edges since 2026-12-18)
     f = None if cache is None else Path(cache) / f"{kind}_{seed}{liner_tag(shotcrete_round_m)}_prepared_v4.npz"
     if f is not None and f.is_file() and sim is None:
         z = np.load(f, allow_pickle=False)

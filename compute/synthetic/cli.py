@@ -16,8 +16,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--open-end", action="store_true", help="no closed face at the far end")
     p.add_argument("--shotcrete", type=float, metavar="F", help="shotcrete share 0..1 (1: no bare rock)")
     p.add_argument("--shotcrete-round", type=float, metavar="M",
-                   help="the spray rounds the liner's edges at this scale, e.g. 0.05 (default 0: the "
-                        "liner copies the rock's creases)")
+                   help="the spray rounds the liner's edges at this scale (default 0.05; 0: the "
+                        "liner copies the rock's creases, the default before 2026-12-18)")
     p.add_argument("--length", type=float, metavar="M", help="drive length (m)")
     p.add_argument("--width", type=float, metavar="M", help="drive width (m)")
     p.add_argument("--height", type=float, metavar="M", help="drive height to the crown (m)")

@@ -84,8 +84,8 @@ class SimConfig:
     roughness_m: float = 0.0015  # rms small-scale roughness on joint faces
     shotcrete_fraction: float = 0.12
     # the spray rounds the liner's edges at this scale (m); 0: the liner copies the rock's
-    # creases, the liner the committed bolt weights were trained on (docs/ground-truth.md)
-    shotcrete_round_m: float = 0.0
+    # creases (the default before 2026-12-18; docs/ground-truth.md)
+    shotcrete_round_m: float = 0.05
     # step walls between a shallow and a deep face that stand within this angle of the
     # breakout direction are unseen undercuts: they give no returns (0: they do)
     step_wall_shadow_deg: float = 15.0
