@@ -1297,20 +1297,17 @@ def test_prepared_training_scans_keep_the_dropped_points(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["train_1001_prepared_v4.npz"]
 
 
-def test_a_simulated_drive_without_bolts_reports_no_bolt_on_its_distractors(tmp_path):
+def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
     """A bolt-free 10 m drive scanned at 0.17 deg (the demo sample's density), with its
     cables, hangers, eye bolts, pipes, mesh and duct: the default pipeline reports no bolt
-    on or beside any of them, and at most one false bolt on the rock.
+    and says so (the acceptance's zero-bolt scan, on a realistic drive).
 
-    The issue's zero-bolt scan holds on the synthetic roof (test above) but not on every
-    realistic drive: bar-like rock spikes (a sliver ~2 cm thick standing 6-9 cm out of the
-    back, thickening towards its base like a bar, nut and plate) pass the verifier on some
-    drives and sampling seeds. Measured at sampling seed 0 on the bolt-free drives 102-106:
-    1, 2, 0, 0, 0 false bolts with the rounded liner (the default), 0, 1, 1, 1, 1 with the
-    creased one; none near a distractor (model card, Known shortfalls)."""
-    from scipy.spatial import cKDTree
-
-    from compute.model import CLASS_ID
+    Not every realistic drive gives none: bar-like rock slivers (~2 cm thick, standing 6-9
+    cm out of the back and thickening towards the rock like a bar, nut and plate) pass the
+    verifier now and then. Measured on the bolt-free drives 102-106 with the committed
+    verifier, sampling seeds 0 / 1 / 2: no false bolt on any at seed 0 (the default); drive
+    103 has one at seeds 1 and 2; with the creased liner 0, 2, 1, 0, 0 at seed 0 (model
+    card, Known shortfalls)."""
     from compute.pipeline import default_config, run_pipeline
     from compute.synthetic.config import SimConfig
     from compute.synthetic.simulate import simulate, write_sim
@@ -1321,14 +1318,11 @@ def test_a_simulated_drive_without_bolts_reports_no_bolt_on_its_distractors(tmp_
     cfg = default_config()
     cfg.assessment.enabled = False
     r, _ = run_pipeline(tmp_path / "d" / "scan.ply", None, cfg, stop_after="bolts")
-    objects = cKDTree(sim.xyz[np.asarray(sim.labels["class_id"]) == CLASS_ID["distractor"]])
-    for b in r.bolts:  # every false bolt stands on rock, 30 cm clear of every distractor
-        assert objects.query(b.head)[0] > 0.3 and objects.query(b.collar)[0] > 0.3
-    assert len(r.bolts) <= 1
+    assert r.bolts == [] and "bolts: no rock bolts found" in r.messages
 
 
 def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
-    """A weights file that torch cannot read, a missing verifier or a malformed seed list
+    """A weights file that torch cannot read, a missing verifier or a malformed seed or liner list
     is a one-line error from the bolt tools (evaluate, verify, train-bolts' seed parser),
     given before any scan is prepared; none is a traceback."""
     import json
@@ -1354,11 +1348,13 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
     for main, argv in ((evaluate.main, ["--config", str(opts), str(tmp_path / "no_scan_needed")]),
                        (verify.main, ["--config", str(opts)]), (verify.main, ["--seeds", "5"]),
                        (verify.main, ["--seeds", "1000-x"]), (verify.main, ["--max-leaf-nodes", "1"]),
-                       (verify.main, ["--max-iter", "0"])):
+                       (verify.main, ["--max-iter", "0"]), (verify.main, ["--shotcrete-round", "0,x"]),
+                       (verify.main, ["--shotcrete-round", "0.9"])):
         with pytest.raises(SystemExit) as e:
             main(argv)
         err = capsys.readouterr().err
         assert e.value.code == 2 and "error: " in err and "Traceback" not in err
+    assert verify._liners("0,0.05") == [0.0, 0.05] and verify._liners(None) == [0.05]
     assert _seeds("1000-1002, 1050") == [1000, 1001, 1002, 1050]
     for bad in ("x", "1005-1000", "1000-", ""):
         with pytest.raises(InputError, match="seeds"):

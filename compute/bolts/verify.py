@@ -230,6 +230,22 @@ def fit(X: np.ndarray, y: np.ndarray, meta: dict | None = None, **settings) -> V
     return Verifier(FEATURES, float(np.ravel(hgb._baseline_prediction)[0]), trees, meta)
 
 
+def _liners(text: str | None) -> list[float]:
+    """Liner roundings (m) of --shotcrete-round 'M[,M...]'; the simulator's default if None."""
+    from types import SimpleNamespace
+
+    from compute.bolts.train import _liner
+    from compute.errors import InputError
+
+    if text is None:
+        return [_liner(SimpleNamespace(shotcrete_round=None))]
+    try:
+        vals = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise InputError(f"--shotcrete-round={text!r}: expected metres, e.g. 0 or 0,0.05") from None
+    return [_liner(SimpleNamespace(shotcrete_round=v)) for v in vals]
+
+
 def main(argv=None) -> int:
     import argparse
     import dataclasses
@@ -238,7 +254,7 @@ def main(argv=None) -> int:
     from compute.atomic import atomic_write_text
     from compute.bolts.evaluate import is_eval_seed
     from compute.bolts.stage import check_models
-    from compute.bolts.train import _liner, _seeds
+    from compute.bolts.train import _seeds
     from compute.errors import InputError
     from compute.pipeline_cli import read_config
 
@@ -255,9 +271,9 @@ def main(argv=None) -> int:
                    help="options JSON {stage: {option: value}} as for `rocksupport run`; its bolts options "
                         "(e.g. {\"bolts\": {\"weights\": \"new.pt\"}}: a verifier for another segmenter) "
                         "decide the detections fitted")
-    p.add_argument("--shotcrete-round", type=float, default=None, metavar="M",
-                   help="simulate the drives with this liner rounding (m; default: the simulator's, 0.05; "
-                        "the committed verifier: 0, the creased liner)")
+    p.add_argument("--shotcrete-round", default=None, metavar="M[,M...]",
+                   help="simulate the drives with this liner rounding (m; several: every seed with each; "
+                        "default: the simulator's, 0.05; the committed verifier: 0,0.05)")
     a = p.parse_args(argv)
     try:
         seeds = _seeds(a.seeds)
@@ -266,21 +282,23 @@ def main(argv=None) -> int:
                              "of at least 2 leaves")
         if any(is_eval_seed(s) for s in seeds):
             raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
-        liner = _liner(a)
+        liners = _liners(a.shotcrete_round)
         bcfg = dataclasses.replace(read_config(a.config).bolts, verifier=False)
         check_models(bcfg)
     except InputError as e:
         p.error(str(e))
     t0 = time.perf_counter()
     Xs, ys = [], []
-    for s in seeds:
-        X, y = seed_rows(s, Path(a.cache), bcfg, liner)
-        Xs.append(X)
-        ys.append(y)
-        print(f"seed {s}: {len(y)} detections, {int(y.sum())} true ({time.perf_counter() - t0:.0f} s)", flush=True)
+    for liner in liners:
+        for s in seeds:
+            X, y = seed_rows(s, Path(a.cache), bcfg, liner)
+            Xs.append(X)
+            ys.append(y)
+            print(f"seed {s} (liner {liner:g} m): {len(y)} detections, {int(y.sum())} true "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
     X, y = np.concatenate(Xs), np.concatenate(ys)
     v = fit(X, y, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()),
-                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion), "shotcrete_round_m": liner},
+                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion), "shotcrete_round_m": liners},
             max_iter=a.max_iter, max_leaf_nodes=a.max_leaf_nodes)
     atomic_write_text(a.out, v.to_json() + "\n")
     print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true), {len(v.trees)} trees "
