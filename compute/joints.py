@@ -96,6 +96,24 @@ def _merge_means(means: list[np.ndarray], sizes: list[int], angle_deg: float):
     return means, sizes
 
 
+def hdbscan_labels(normals: np.ndarray, min_cluster_size: int, min_samples: int, selection: str) -> np.ndarray:
+    """HDBSCAN cluster labels (N,) (-1 noise) of unit normals (N, 3) in the axial embedding.
+
+    ``fast_hdbscan`` runs on one numba thread: on two its parallel tree build breaks ties
+    differently from run to run (the demo sample: other labels in 1 run of 6, and 221
+    instead of 223 planes downstream); one thread costs ~0.25 s on 60 000 poles."""
+    import fast_hdbscan
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return fast_hdbscan.HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples,
+                                    cluster_selection_method=selection).fit_predict(axial_embedding(normals))
+    finally:
+        numba.set_num_threads(threads)
+
+
 def _residual_clusters(rest: np.ndarray, n_all: int, n_sub: int, mcs: int, ms: int, cfg, rng) -> np.ndarray:
     """Means (K, 3) of pole clusters among the normals (R, 3) no set took (none within the
     assign angle), at ``cfg.residual_share`` of the first clustering's minimum share of all
@@ -103,8 +121,6 @@ def _residual_clusters(rest: np.ndarray, n_all: int, n_sub: int, mcs: int, ms: i
     points than the paper's 3.3 % (drive 205: 75/235, 3 % within 15 deg) is a cluster in
     what the larger sets left; searching the whole sample at the lower share instead
     splits the large sets (drives 201, 1082)."""
-    import fast_hdbscan
-
     if len(rest) == 0:
         return np.zeros((0, 3))
     sub = rest if len(rest) <= cfg.max_cluster_points else rest[rng.choice(len(rest), cfg.max_cluster_points,
@@ -114,8 +130,7 @@ def _residual_clusters(rest: np.ndarray, n_all: int, n_sub: int, mcs: int, ms: i
     ms_r = min(max(5, int(round(ms * scale))), mcs_r)
     if len(sub) < max(2 * ms_r, mcs_r):
         return np.zeros((0, 3))
-    lab = fast_hdbscan.HDBSCAN(min_cluster_size=mcs_r, min_samples=ms_r,
-                               cluster_selection_method=cfg.cluster_selection).fit_predict(axial_embedding(sub))
+    lab = hdbscan_labels(sub, mcs_r, ms_r, cfg.cluster_selection)
     out = [ori.orientation_tensor_mean(sub[lab == k]) for k in range(lab.max() + 1) if (lab == k).sum() >= 3]
     return np.array(out).reshape(-1, 3)
 
@@ -130,8 +145,6 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0, return_residual: bool
     finds no cluster, all of them form one set if ``cfg.single_set_min_share`` of
     them lie within ``cfg.assign_angle_deg`` of their mean (a scan of a single joint face).
     """
-    import fast_hdbscan
-
     n = ori.unit(np.asarray(normals, dtype=np.float64))
     N = len(n)
     rng = np.random.default_rng(seed)
@@ -140,8 +153,7 @@ def cluster_poles(normals: np.ndarray, cfg, seed: int = 0, return_residual: bool
     if len(sub) < max(2 * ms, mcs):
         none = np.zeros((0, 3)), np.full(N, -1, dtype=np.int32)
         return (*none, np.zeros(0, bool)) if return_residual else none
-    lab = fast_hdbscan.HDBSCAN(min_cluster_size=mcs, min_samples=ms,
-                               cluster_selection_method=cfg.cluster_selection).fit_predict(axial_embedding(sub))
+    lab = hdbscan_labels(sub, mcs, ms, cfg.cluster_selection)
     means, sizes = [], []
     for k in range(lab.max() + 1):
         m = lab == k

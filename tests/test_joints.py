@@ -701,3 +701,33 @@ def test_all_shotcrete_drive_gives_no_sets_and_says_why(tmp_path):
     assert r.sets == [] and r.planes == []
     assert any("end in rounded edges" in m for m in r.messages), r.messages
     assert any("no joint sets" in m for m in r.messages)
+
+
+def test_pole_clustering_runs_hdbscan_on_one_thread_and_restores_the_count(monkeypatch):
+    """fast_hdbscan's parallel tree build breaks ties differently from run to run (the demo
+    sample gave other labels in 1 run of 6, and 221 instead of 223 planes), so
+    ``joints.hdbscan_labels`` runs it on one numba thread and then gives the caller's thread
+    count back; the labels are HDBSCAN's own."""
+    import fast_hdbscan
+    import numba
+
+    from compute.joints import axial_embedding, hdbscan_labels
+
+    seen = []
+    real = fast_hdbscan.HDBSCAN
+
+    class Spy(real):
+        def fit_predict(self, X, y=None):
+            seen.append(numba.get_num_threads())
+            return super().fit_predict(X)
+
+    monkeypatch.setattr(fast_hdbscan, "HDBSCAN", Spy)
+    rng = np.random.default_rng(5)
+    n = np.concatenate([ori.unit(m + 0.05 * rng.standard_normal((400, 3))) for m in
+                        (np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.1]))])
+    before = numba.get_num_threads()
+    lab = hdbscan_labels(n, 50, 10, "eom")
+    assert seen == [1] and numba.get_num_threads() == before
+    assert lab.max() + 1 == 2
+    expect = real(min_cluster_size=50, min_samples=10, cluster_selection_method="eom").fit_predict(axial_embedding(n))
+    np.testing.assert_array_equal(lab, expect)
