@@ -44,6 +44,18 @@ def training_sim_config(seed: int, kind: str = "train", shotcrete_round_m: float
     return SimConfig.small(seed, angular_step_deg=step, distractors=True, **liner)
 
 
+def liner_m(value) -> float:
+    """The liner rounding (m) of a ``--shotcrete-round`` value (None: the simulator's
+    default), checked against the simulator's range (0..0.5 m) before any scan is made."""
+    from compute.errors import InputError
+    from compute.synthetic import SimConfig
+
+    m = SimConfig.shotcrete_round_m if value is None else float(value)
+    if not 0.0 <= m <= 0.5:
+        raise InputError(f"--shotcrete-round={m}: expected 0..0.5 m")
+    return m
+
+
 def liner_tag(shotcrete_round_m: float | None) -> str:
     """'' for the simulator's default liner, else '_round{M}' (cache file names)."""
     from compute.synthetic import SimConfig

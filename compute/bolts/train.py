@@ -92,18 +92,6 @@ def _thin(args) -> tuple[float, float, float] | None:
     return p, lo, hi
 
 
-def _liner(args) -> float:
-    """The liner rounding (m) of --shotcrete-round, the simulator's default when not given."""
-    from compute.errors import InputError
-    from compute.synthetic import SimConfig
-
-    m = getattr(args, "shotcrete_round", None)
-    m = SimConfig.shotcrete_round_m if m is None else float(m)
-    if not 0.0 <= m <= 0.5:
-        raise InputError(f"--shotcrete-round={m}: expected 0..0.5 m")
-    return m
-
-
 def stages_of(pm: dict) -> list[dict]:
     """Every training run behind the weights whose metadata is ``pm``, oldest first: its
     earlier stages, then its own run. Each stage carries its epochs, lr, history and
@@ -446,6 +434,7 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
+    from compute.bolts.dataset import liner_m
     from compute.bolts.dgcnn import save_model
     from compute.config import BoltsConfig
     from compute.errors import InputError
@@ -463,7 +452,7 @@ def main(args: argparse.Namespace) -> int:
     if args.epochs < 1:
         raise InputError(f"--epochs={args.epochs} must be >= 1")
     bcfg = BoltsConfig(protrusion=bool(getattr(args, "protrusion", False)))
-    liner = _liner(args)
+    liner = liner_m(getattr(args, "shotcrete_round", None))
     cache = Path(args.cache)
     t0 = time.perf_counter()
     tr = []

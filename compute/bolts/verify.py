@@ -232,18 +232,16 @@ def fit(X: np.ndarray, y: np.ndarray, meta: dict | None = None, **settings) -> V
 
 def _liners(text: str | None) -> list[float]:
     """Liner roundings (m) of --shotcrete-round 'M[,M...]'; the simulator's default if None."""
-    from types import SimpleNamespace
-
-    from compute.bolts.train import _liner
+    from compute.bolts.dataset import liner_m
     from compute.errors import InputError
 
     if text is None:
-        return [_liner(SimpleNamespace(shotcrete_round=None))]
+        return [liner_m(None)]
     try:
         vals = [float(v) for v in str(text).split(",")]
     except ValueError:
         raise InputError(f"--shotcrete-round={text!r}: expected metres, e.g. 0 or 0,0.05") from None
-    return [_liner(SimpleNamespace(shotcrete_round=v)) for v in vals]
+    return [liner_m(v) for v in vals]
 
 
 def main(argv=None) -> int:
