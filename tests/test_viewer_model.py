@@ -229,6 +229,61 @@ def test_navigation_poses_and_minimap(model):
     assert (img.reshape(-1, 3) == colors.SELECTED).all(axis=1).sum() > 5  # the selected bolt
 
 
+class _Camera:
+    """The server's copy of one browser camera (what viser's CameraHandle holds)."""
+
+    def __init__(self, position, look_at):
+        self.position, self.look_at, self.up_direction = tuple(position), tuple(look_at), (0.0, 0.0, 1.0)
+        self.sent = []  # positions sent to the browser
+
+    def __setattr__(self, name, value):
+        if name == "position" and "sent" in self.__dict__:
+            self.sent.append(tuple(value))
+        object.__setattr__(self, name, value)
+
+
+class _Client:
+    client_id = 7
+
+    def __init__(self, position, look_at):
+        self.camera = _Camera(position, look_at)
+
+    def atomic(self):
+        import contextlib
+        return contextlib.nullcontext()
+
+    def report(self, position, look_at):
+        """A camera message from the browser: it replaces the server's copy (as in viser)."""
+        object.__setattr__(self.camera, "position", tuple(position))
+        object.__setattr__(self.camera, "look_at", tuple(look_at))
+
+
+def test_walk_mode_does_not_undo_a_pose_the_browser_has_not_reported_yet(model):
+    """Walk mode puts each reported camera back at eye height. A report sent before the
+    browser received a pose set here (a preset) must not be corrected: the correction
+    would send the old place back and the preset would be lost (seen in CI as a camera that
+    never arrived)."""
+    from viewer.navigation import Navigator
+
+    nav = Navigator(model)
+    along = nav.presets()["along the drive"]
+    old_p = np.asarray(nav.presets()["reset"]["position"], dtype=np.float64)
+    old_la = np.asarray(nav.presets()["reset"]["look_at"], dtype=np.float64)
+    assert abs(old_p[2] - nav.eye_at(*old_p[:2])) > 0.05  # the reset view is not at eye height
+    client = _Client(old_p, old_la)
+    nav.apply(client, along)
+    assert client.camera.sent == [tuple(float(v) for v in along["position"])]
+    client.report(old_p, old_la)  # stale: the browser's last report before it got `along`
+    assert not nav.keep_eye_height(client) and len(client.camera.sent) == 1
+    client.report(along["position"], along["look_at"])  # the browser now has the preset
+    assert not nav.keep_eye_height(client)  # at eye height already
+    # from here on a report off eye height is the user's own move: it is corrected
+    client.report(old_p, old_la)
+    assert nav.keep_eye_height(client)
+    assert client.camera.sent[-1][2] == pytest.approx(nav.eye_at(*old_p[:2]))
+    assert np.allclose(client.camera.sent[-1][:2], old_p[:2])
+
+
 def test_view_command_prints_both_urls_and_serves(result, tmp_path):
     """`rocksupport view FOLDER --port P`: viser on P, the XR page on P + 1 (both printed),
     the XR page's state is the model's assessment."""

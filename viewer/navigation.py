@@ -1,12 +1,16 @@
 """Camera presets, first-person walk/fly and the plan-view minimap (scene frame)."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from . import colors
 from .design import DesignModel
 
 EYE_HEIGHT_M = 1.7
+POSE_ECHO_S = 2.0  # how long a pose set here waits for the browser to report it back
+POSE_ECHO_M = 0.25  # a report this close to that pose is its echo (the user may be moving)
 
 
 class Navigator:
@@ -17,6 +21,7 @@ class Navigator:
         s = self.surface
         self.length = float(np.ptp(s.xyz @ s.drive_dir))
         self.across = np.cross([0.0, 0.0, 1.0], s.drive_dir)
+        self._pending: dict[int, tuple[np.ndarray, float]] = {}  # client id -> (position set, time)
 
     def eye_at(self, x: float, y: float) -> float:
         return self.surface.floor_z(x, y) + self.eye
@@ -60,24 +65,44 @@ class Navigator:
         pos[2] = max(pos[2], self.surface.floor_z(pos[0], pos[1]) + 0.5)
         return dict(position=pos, look_at=c, up=(0, 0, 1))
 
+    def apply(self, client, pose: dict) -> None:
+        """Send ``pose`` (position, look_at, up; scene frame) to ``client``'s camera."""
+        self._pending[client.client_id] = (np.asarray(pose["position"], dtype=np.float64), time.monotonic())
+        self._send(client, pose)
+
     @staticmethod
-    def apply(client, pose: dict) -> None:
+    def _send(client, pose: dict) -> None:
         with client.atomic():
             client.camera.up_direction = tuple(float(v) for v in pose["up"])
             client.camera.position = tuple(float(v) for v in pose["position"])
             client.camera.look_at = tuple(float(v) for v in pose["look_at"])
 
+    def _stale(self, client, p: np.ndarray) -> bool:
+        """True if ``p`` is a camera report sent before the browser had the last pose set here.
+
+        Such a report overwrites the server's copy of the camera for a moment; correcting it
+        would send the old pose back and undo the new one (a preset chosen in walk mode)."""
+        sent = self._pending.get(client.client_id)
+        if sent is None:
+            return False
+        if np.linalg.norm(p - sent[0]) < POSE_ECHO_M or time.monotonic() - sent[1] > POSE_ECHO_S:
+            del self._pending[client.client_id]
+            return False
+        return True
+
     def keep_eye_height(self, client) -> bool:
         """Walk mode: put the camera back at eye height above the floor (True if moved)."""
         p = np.asarray(client.camera.position, dtype=np.float64)
+        if self._stale(client, p):
+            return False
         want = self.eye_at(p[0], p[1])
         dz = want - p[2]
         if abs(dz) < 0.05:
             return False
         la = np.asarray(client.camera.look_at, dtype=np.float64)
-        with client.atomic():
-            client.camera.position = tuple(p + [0, 0, dz])
-            client.camera.look_at = tuple(la + [0, 0, dz])
+        # not a new pose to wait for: a report sent before this correction arrives is corrected
+        # the same way again, so walking with the keys stays at eye height frame by frame
+        self._send(client, dict(position=p + [0, 0, dz], look_at=la + [0, 0, dz], up=client.camera.up_direction))
         return True
 
     def step(self, client, forward: float = 0.0, turn_deg: float = 0.0, walk: bool = True) -> None:
