@@ -187,6 +187,7 @@ class JointPlanesConfig:
     max_rounded_share: float = 0.5  # ... and at most this share of its plane area may be on planes with rounded edges (a sprayed liner; 1: off) ...
     min_edge_sharpness: float = 3.5  # ... rounded: the surface along the outline under this many times as curved as the plane (joints.edge_sharpness) ...
     edge_max_plane_curvature: float = 0.01  # ... where the plane's own median curvature is at most this (noisier: not rounded)
+    rounded_plane_weight: float = 0.0  # a rounded plane's area counts this much in its set's mean (joints.mixture_planes; 1: as any plane)
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
     max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
@@ -211,6 +212,8 @@ class JointPlanesConfig:
                "0..100")
         _check(0 < self.edge_max_plane_curvature <= 1 / 3, "joint_planes.edge_max_plane_curvature",
                self.edge_max_plane_curvature, "0..1/3")
+        _check(0 <= self.rounded_plane_weight <= 1, "joint_planes.rounded_plane_weight", self.rounded_plane_weight,
+               "0..1 (1: off)")
         _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")

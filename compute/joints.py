@@ -858,6 +858,14 @@ def edge_sharpness(xyz: np.ndarray, curvature: np.ndarray, fits: list, radius_m:
     return sharp, own
 
 
+def rounded_planes(sharp: np.ndarray, own: np.ndarray, min_sharpness: float, max_own_curvature: float) -> np.ndarray:
+    """(P,) bool: the planes that end in rounded edges, from ``edge_sharpness``'s sharpness
+    and own curvature (P,): sharpness under ``min_sharpness`` where the plane's own
+    curvature is at most ``max_own_curvature``; NaN (nothing measured) is not rounded."""
+    with np.errstate(invalid="ignore"):
+        return (np.asarray(sharp) < min_sharpness) & (np.asarray(own) <= max_own_curvature)
+
+
 def rounded_share(sharp: np.ndarray, own: np.ndarray, areas: np.ndarray, labels: np.ndarray, nsets: int,
                   min_sharpness: float, max_own_curvature: float) -> np.ndarray:
     """(K,) share of each set's plane area on planes that end in rounded edges: sharp (P,)
@@ -867,8 +875,7 @@ def rounded_share(sharp: np.ndarray, own: np.ndarray, areas: np.ndarray, labels:
     labels = np.asarray(labels)
     on = labels >= 0
     a = np.asarray(areas, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        rounded = on & (sharp < min_sharpness) & (own <= max_own_curvature)
+    rounded = on & rounded_planes(sharp, own, min_sharpness, max_own_curvature)
     total = np.bincount(labels[on], weights=a[on], minlength=nsets)[:nsets]
     part = np.bincount(labels[rounded], weights=a[rounded], minlength=nsets)[:nsets]
     return np.where(total > 0, part / np.maximum(total, 1e-12), 0.0)
@@ -889,7 +896,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
                    kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0,
                    centroids: np.ndarray | None = None, single_joint_share: float = 0.8,
                    single_joint_merge_deg: float = 30.0, tentative: np.ndarray | None = None,
-                   tentative_min_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+                   tentative_min_deg: float = 30.0, mean_weight: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -919,6 +927,12 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     mean ends within ``tentative_min_deg`` of a set that is not tentative took that set's
     planes (drive 1082: a sub-horizontal candidate from the crown's broken rock ended at
     22/129, beside the 32/108 set) and its planes join that set likewise.
+    ``mean_weight`` (P,) in 0..1 scales each plane's area in the set means and
+    concentrations only (not in the shares, so which sets exist and which planes are
+    likelier in which set still go by area): 0 for a plane that ends in rounded edges,
+    a sprayed liner over a joint's face rather than the face (bedding drive 303: such
+    planes pulled the 83/020 set 2.5 deg off its scanned faces). A set whose planes all
+    have weight 0 keeps the area-weighted mean.
     Returns (labels (P,): the most likely set, -1 for the background or beyond
     ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight or
     merged into another; a set a lone joint joined has the area-weighted mean of both).
@@ -931,6 +945,7 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     n = ori.unit(np.asarray(normals, dtype=np.float64))
     a = np.asarray(areas, dtype=np.float64)
     a = a / max(a.sum(), 1e-12)
+    aw = a if mean_weight is None else a * np.clip(np.asarray(mean_weight, dtype=np.float64), 0.0, 1.0)
     M = means[live].copy()
     kap = np.full(len(M), 50.0)
     share = np.full(len(M) + 1, (1.0 - background) / len(M))
@@ -956,11 +971,13 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
             w = r * a[:, None]  # (P, K + 1)
             share = np.clip(w.sum(axis=0), 1e-9, None)
             share /= share.sum()
+            wm = w if aw is a else r * aw[:, None]
             for j in range(len(M)):
-                if w[:, j].sum() <= 1e-9:
+                wj = wm[:, j] if wm[:, j].sum() > 1e-9 else w[:, j]
+                if wj.sum() <= 1e-9:
                     continue
-                M[j] = ori.orientation_tensor_mean(n, w[:, j])
-                rbar = float((w[:, j] * np.abs(n @ M[j])).sum() / w[:, j].sum())
+                M[j] = ori.orientation_tensor_mean(n, wj)
+                rbar = float((wj * np.abs(n @ M[j])).sum() / wj.sum())
                 kap[j] = np.clip(1.0 / max(1.0 - rbar, 1e-9), *kappa_range)
 
     ids = np.flatnonzero(live)
@@ -1006,7 +1023,9 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     for j, kk in enumerate(ids):
         if (comp == j).any():
             joined = (target == j).sum() > 1
-            means[kk] = ori.upward(ori.orientation_tensor_mean(n[comp == j], a[comp == j]) if joined else M[j])
+            on = comp == j
+            wj = aw[on] if aw[on].sum() > 1e-12 else a[on]
+            means[kk] = ori.upward(ori.orientation_tensor_mean(n[on], wj) if joined else M[j])
     return out, means
 
 
@@ -1120,24 +1139,29 @@ def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg, sample: tuple 
                            sample=sample)
 
 
-def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
+def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sample=None):
     """The plane extraction passes of ``planes_stage`` -> (fits, set label per fit (P,),
-    fit areas (P,), set means from the planes (K, 3), NaN for a set without planes).
+    fit areas (P,), set means from the planes (K, 3), NaN for a set without planes,
+    ``edge_sharpness`` of the fits or None where not measured).
 
     Pass 1 grows planes about the pole-cluster means; later passes about the means of the
     planes found (cluster means lean towards the excavation surface, whose broken rock is
-    planar too, and the cones about them cut off part of a set). Sets run in ``pool``."""
+    planar too, and the cones about them cut off part of a set). Sets run in ``pool``.
+    In the last pass (the one with outlines) planes that end in rounded edges weigh
+    ``cfg.rounded_plane_weight`` of their area in the set means. ``sample``:
+    ``cloud_sample(ctx.xyz, 0.1)``, needed for that."""
     xyz, nsets = ctx.xyz, len(means)
     passes = max(1, cfg.passes)
     tentative = ctx.extra.get("residual_sets")
     if tentative is not None and len(tentative) != nsets:
         tentative = None
     f_idx = np.flatnonzero(flat)
+    edges = None
     for it in range(passes):
         grown = np.full(len(xyz), -1, dtype=np.int32)
         ok = np.flatnonzero(np.isfinite(means[:, 0]))
         if len(ok) == 0:  # no set (e.g. a scan with no planar rock): no planes
-            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan)
+            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan), None
         lab0 = _assign(ctx.normals[f_idx], means[ok], cfg.grow_angle_deg)
         grown[f_idx] = np.where(lab0 >= 0, ok[np.maximum(lab0, 0)], -1)
         members = _members(grown, ok)
@@ -1160,17 +1184,24 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma):
         fits = [f for k in sorted(found_by_set) for f in found_by_set[k]]
         first = [k for k in sorted(found_by_set) for _ in found_by_set[k]]
         if not fits:
-            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan)
+            return [], np.zeros(0, dtype=np.int64), np.zeros(0), np.full((nsets, 3), np.nan), None
         pn = np.array([f.normal for f in fits])
         pa = np.array([f.area for f in fits])
+        weight = None
+        if last and sample is not None and ctx.curvature is not None and min(cfg.rounded_plane_weight,
+                                                                             cfg.max_rounded_share) < 1:
+            edges = edge_sharpness(xyz, ctx.curvature, fits, float(ctx.radius or 0.058), sample=sample)
+            if cfg.rounded_plane_weight < 1:
+                rounded = rounded_planes(*edges, cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
+                weight = np.where(rounded, cfg.rounded_plane_weight, 1.0)
         lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
                                      cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread,
                                      np.array([f.centroid for f in fits]), cfg.single_joint_share,
-                                     cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg)
+                                     cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg, weight)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans
-    return fits, lab, pa, pmeans
+    return fits, lab, pa, pmeans, edges
 
 
 def planes_stage(ctx, cfg) -> None:
@@ -1200,8 +1231,12 @@ def planes_stage(ctx, cfg) -> None:
     ctx.extra["noise_sigma_m"] = sigma
     flat = (ctx.curvature < cfg.grow_curvature) | (ctx.set_id >= 0)
     means = np.array([s.normal for s in ctx.result.sets]).reshape(-1, 3)
+    # the patch and edge tests' seeded 10 % of the cloud
+    tests = min(cfg.surface_patch_share, cfg.max_rounded_share, cfg.rounded_plane_weight) < 1
+    sample = cloud_sample(xyz, 0.1) if tests and len(xyz) else None
     with _SetPool(cfg.workers, (xyz, ctx.normals), cfg.parallel_min_points, n_points=int(flat.sum())) as pool:
-        fits, lab, pa, pmeans = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma)
+        fits, lab, pa, pmeans, edges = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma,
+                                                     sample)
     area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
     largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)
     total = float(area.sum())
@@ -1209,16 +1244,13 @@ def planes_stage(ctx, cfg) -> None:
             if area[k] > 0 and area[k] >= cfg.min_set_area_share * total
             and largest[k] >= cfg.min_set_plane_area_m2]
     patches = []
-    # both tests' seeded 10 % of the cloud
-    sample = cloud_sample(xyz, 0.1) if fits and keep and min(cfg.surface_patch_share, cfg.max_rounded_share) < 1 else None
     if fits and cfg.surface_patch_share < 1 and keep:
         share = surface_patch_share(_patches(xyz, fits, pa, cfg, sample), lab, nsets)
         patches = [k for k in keep if share[k] > cfg.surface_patch_share]
         keep = [k for k in keep if k not in patches]
     rounded = []
-    if fits and cfg.max_rounded_share < 1 and keep and ctx.curvature is not None:
-        share = rounded_share(*edge_sharpness(xyz, ctx.curvature, fits, r, sample=sample), pa, lab, nsets,
-                              cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
+    if fits and cfg.max_rounded_share < 1 and keep and edges is not None:
+        share = rounded_share(*edges, pa, lab, nsets, cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
         rounded = [(k, share[k]) for k in keep if share[k] > cfg.max_rounded_share]
         keep = [k for k in keep if share[k] <= cfg.max_rounded_share]
     plane_id = np.full(len(xyz), -1, dtype=np.int32)

@@ -383,6 +383,36 @@ def test_mixture_planes_merges_one_widely_scattered_set_but_keeps_distinct_sets(
     assert np.isfinite(split[:, 0]).sum() == 3
 
 
+def test_mixture_planes_leaves_planes_of_weight_zero_out_of_the_set_mean():
+    """Bedding drive 303's case: a sub-vertical set (83/020) whose planes include sprayed
+    liner facets about 15 deg off its pole, all on one side (the liner rounds its edges):
+    with area weights they pull the mean ~3 deg; with mean_weight 0 on them the mean is the
+    rock planes' own, they still belong to the set, and a set made only of them keeps its
+    area-weighted mean (it is not dropped here; the rounded-share test decides)."""
+    from compute.joints import mixture_planes
+
+    rng = np.random.default_rng(11)
+    rock, liner_dir = ori.dip_dd_to_normal(83, 20), ori.dip_dd_to_normal(88, 188)
+    nr, nl = _fisher(rock, 150.0, 40, rng), _fisher(liner_dir, 400.0, 15, rng)
+    other = _fisher(ori.dip_dd_to_normal(54, 107), 150.0, 40, rng)
+    n = np.concatenate([nr, nl, other])
+    area = np.concatenate([rng.uniform(0.1, 0.6, 40), rng.uniform(0.1, 0.5, 15), rng.uniform(0.1, 0.6, 40)])
+    truth = ori.orientation_tensor_mean(nr, area[:40])
+    init = np.concatenate([np.zeros(55, int), np.ones(40, int)])
+    kw = dict(iterations=30, background=0.05)
+    _, plain = mixture_planes(n, area, init, 25.0, **kw)
+    w = np.concatenate([np.ones(40), np.zeros(15), np.ones(40)])
+    lab, weighted = mixture_planes(n, area, init, 25.0, mean_weight=w, **kw)
+    assert ori.axial_angle_deg(plain[0], truth) > 1.5
+    assert ori.axial_angle_deg(weighted[0], truth) < 0.3
+    assert ori.axial_angle_deg(weighted[1], plain[1]) < 0.05  # the other set is as before
+    assert (lab[:40] == 0).all() and (lab[40:55] == 0).mean() > 0.5
+    # a set of weight-0 planes only: the same as with area weights
+    only = np.concatenate([np.ones(55), np.zeros(40)])
+    _, m2 = mixture_planes(n, area, init, 25.0, mean_weight=only, **kw)
+    assert np.isfinite(m2[1]).all() and ori.axial_angle_deg(m2[1], plain[1]) < 0.05
+
+
 def _joint_fragments(normal, offset_m, count, rng, kappa=3000.0):
     """count planes of one joint: centroids on the plane normal.x = offset_m spread over
     ~30 m, normals within ~1 deg of ``normal`` -> (normals (count, 3), centroids (count, 3))."""
