@@ -294,9 +294,9 @@ class BoltsConfig:
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
     # 1090-1098 with the rounded liner, 438 bolts, mean of sampling seeds 0-2; trees fitted on
     # seeds 1000-1039 and 1100-1139 simulated with both liners, the 4-8 cm protrusion
-    # annulus): 0.65 -> 335.3 TP / 10.0 FP (P 0.971, R 0.766; 0.60: 336.0 / 10.7, P 0.969).
-    # The trees of the creased liner alone: 0.55 -> 333.0 / 10.0; of the rounded liner
-    # alone: 0.85 -> 326.3 / 8.7 (model card)
+    # annulus, for the segmenter's run 6): 0.65 -> 345.0 TP / 9.3 FP (P 0.974, R 0.788; 0.60:
+    # 346.7 / 11.3, P 0.968). The previous segmenter with its trees: 0.65 -> 335.3 / 10.0
+    # (model card)
     min_verifier_prob: float = 0.65
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points

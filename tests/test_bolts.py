@@ -1303,11 +1303,12 @@ def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
     and says so (the acceptance's zero-bolt scan, on a realistic drive).
 
     Not every realistic drive gives none: bar-like rock slivers (~2 cm thick, standing 6-9
-    cm out of the back and thickening towards the rock like a bar, nut and plate) pass the
-    verifier now and then. Measured on the bolt-free drives 102-106 with the committed
-    verifier, sampling seeds 0 / 1 / 2: no false bolt on any at seed 0 (the default); drive
-    103 has one at seeds 1 and 2; with the creased liner 0, 2, 1, 0, 0 at seed 0 (model
-    card, Known shortfalls)."""
+    cm out of the back and thickening towards the rock like a bar, nut and plate), lumps of
+    sprayed liner and a distractor pass the verifier now and then. Measured on the
+    bolt-free drives 102-106 with the committed segmenter and verifier, sampling seeds
+    0 / 1 / 2: 102 none at seeds 0 and 1, one at 2; 103 2, 1, 2 (liner lumps); 104 1, 1, 1
+    (a distractor); 105 0, 1, 1; 106 none (model card: with the previous segmenter none at
+    seed 0)."""
     from compute.pipeline import default_config, run_pipeline
     from compute.synthetic.config import SimConfig
     from compute.synthetic.simulate import simulate, write_sim
