@@ -26,16 +26,20 @@ import numpy as np
 log = logging.getLogger("rocksupport.warmup")
 
 
+BOLT_AREA_DENSITY = 10_000.0  # points per m2 of the back within 0.2 m of a bolt, and on its plate
+
+
 def warm_scan(seed: int = 0, density: float = 3500.0) -> np.ndarray:
     """Points (N, 3) float64 of a 4 m long, 5 m wide, 3.5 m high box-shaped drive section
     (floor, walls, a stepped flat back, one end face; ``density`` points per m2, 2 mm
-    noise) with four 22 mm bolt bars and their plates in the back and 300 isolated points
+    noise; ``BOLT_AREA_DENSITY`` within 0.2 m of each bolt) with four 22 mm bolt bars and
+    their plates in the back and 300 isolated points
     in the air (the outlier test's far search), mine-grid-like coordinates."""
     rng = np.random.default_rng(seed)
     L, W, H = 4.0, 5.0, 3.5
 
-    def patch(origin, u, v, a, b):
-        n = int(density * a * b)
+    def patch(origin, u, v, a, b, per_m2=None):
+        n = int((density if per_m2 is None else per_m2) * a * b)
         s, t = rng.random(n) * a, rng.random(n) * b
         return np.asarray(origin) + s[:, None] * np.asarray(u) + t[:, None] * np.asarray(v)
 
@@ -52,11 +56,15 @@ def warm_scan(seed: int = 0, density: float = 3500.0) -> np.ndarray:
     ]
     for x, y in ((1.0, -1.0), (1.0, 1.0), (3.0, -1.0), (3.0, 1.0)):
         back = H + (0.03 if y > 0 else 0.0)
-        plate = patch((x - 0.075, y - 0.075, back - 0.01), (1, 0, 0), (0, 1, 0), 0.15, 0.15)
+        # the back around a bolt as densely sampled as a scan whose bars hold this many points
+        # (the trained network reads a bar against its surroundings: 3 of these 4 bars are
+        # not bar-like to it against 3,500 points per m2)
+        near = patch((x - 0.2, y - 0.2, back), (1, 0, 0), (0, 1, 0), 0.4, 0.4, per_m2=max(0.0, BOLT_AREA_DENSITY - density))
+        plate = patch((x - 0.075, y - 0.075, back - 0.01), (1, 0, 0), (0, 1, 0), 0.15, 0.15, per_m2=BOLT_AREA_DENSITY)
         ang = rng.random(400) * np.pi  # the scanned side of a 22 mm bar, 0.15 m exposed
         z = back - 0.01 - rng.random(400) * 0.15
         bar = np.stack([x + 0.011 * np.cos(ang), y + 0.011 * np.sin(ang), z], axis=1)
-        parts += [plate, bar]
+        parts += [near, plate, bar]
     parts.append(rng.random((300, 3)) * [L, W - 1.0, H - 1.0] + [0.0, 0.5 - W / 2, 0.5])  # dust: outliers
     xyz = np.concatenate(parts) + rng.normal(0.0, 0.002, (sum(len(p) for p in parts), 3))
     return xyz + np.array([402310.0, 7005120.0, -1240.0])

@@ -64,18 +64,21 @@ def test_warm_up_finds_the_bolts_and_planes_of_its_section(tmp_path):
     assert np.abs(z - (-1240.0 + 3.42)).max() < 0.1
 
 
-def test_a_job_drops_the_warm_up_and_nothing_is_left_behind():
+def test_a_job_drops_the_warm_up_and_nothing_is_left_behind(tmp_path, monkeypatch):
     from compute.warmup import warm_up
 
+    # a temp folder of this test's own: a service test on the other worker warms up too
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     before = set(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*")))
+    assert before == set()
     calls = []
 
     def job_arrived():  # true from the 3rd check on, i.e. inside the first stages
-        calls.append(1)
+        calls.append(len(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*"))))
         return len(calls) >= 3
 
     assert warm_up(cancel=job_arrived) is None
-    assert len(calls) == 3
+    assert len(calls) == 3 and calls[-1] == 1  # its folder was there while it ran
     assert set(glob.glob(os.path.join(tempfile.gettempdir(), "rocksupport-warmup-*"))) == before
 
 
