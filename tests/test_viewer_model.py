@@ -282,6 +282,10 @@ def test_walk_mode_does_not_undo_a_pose_the_browser_has_not_reported_yet(model):
     assert nav.keep_eye_height(client)
     assert client.camera.sent[-1][2] == pytest.approx(nav.eye_at(*old_p[:2]))
     assert np.allclose(client.camera.sent[-1][:2], old_p[:2])
+    nav.apply(client, along)
+    nav.forget(client)  # it disconnected: nothing is kept for it, no report is waited for
+    client.report(old_p, old_la)
+    assert nav.keep_eye_height(client)
 
 
 def test_view_command_prints_both_urls_and_serves(result, tmp_path):

@@ -58,7 +58,7 @@ class ViewerApp:
                 self.stereo.request()
         self.server.scene.on_click()(self._on_scene_click)
         self.server.on_client_connect(self._on_connect)
-        self.server.on_client_disconnect(lambda c: self.cameras.pop(c.client_id, None))
+        self.server.on_client_disconnect(self._on_disconnect)
         model.listeners.append(self._on_model_change)
 
     # ---- GUI -------------------------------------------------------------------------
@@ -302,6 +302,10 @@ class ViewerApp:
         self.drag_ms.append((time.perf_counter() - t) * 1e3)
 
     # ---- cameras ---------------------------------------------------------------------
+    def _on_disconnect(self, client) -> None:
+        self.cameras.pop(client.client_id, None)
+        self.nav.forget(client)
+
     def _on_connect(self, client) -> None:
         client.camera.up_direction = (0.0, 0.0, 1.0)
 

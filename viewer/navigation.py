@@ -77,6 +77,10 @@ class Navigator:
             client.camera.position = tuple(float(v) for v in pose["position"])
             client.camera.look_at = tuple(float(v) for v in pose["look_at"])
 
+    def forget(self, client) -> None:
+        """Drop what is kept for ``client`` (it disconnected)."""
+        self._pending.pop(client.client_id, None)
+
     def _stale(self, client, p: np.ndarray) -> bool:
         """True if ``p`` is a camera report sent before the browser had the last pose set here.
 
