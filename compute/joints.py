@@ -1139,7 +1139,7 @@ def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg, sample: tuple 
                            sample=sample)
 
 
-def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sample=None):
+def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sample=None, radius=0.058):
     """The plane extraction passes of ``planes_stage`` -> (fits, set label per fit (P,),
     fit areas (P,), set means from the planes (K, 3), NaN for a set without planes,
     ``edge_sharpness`` of the fits or None where not measured).
@@ -1149,7 +1149,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sampl
     planar too, and the cones about them cut off part of a set). Sets run in ``pool``.
     In the last pass (the one with outlines) planes that end in rounded edges weigh
     ``cfg.rounded_plane_weight`` of their area in the set means. ``sample``:
-    ``cloud_sample(ctx.xyz, 0.1)``, needed for that."""
+    ``cloud_sample(ctx.xyz, 0.1)``, needed for that; ``radius`` (m) the support radius the
+    edges are measured at."""
     xyz, nsets = ctx.xyz, len(means)
     passes = max(1, cfg.passes)
     tentative = ctx.extra.get("residual_sets")
@@ -1190,7 +1191,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sampl
         weight = None
         if last and sample is not None and ctx.curvature is not None and min(cfg.rounded_plane_weight,
                                                                              cfg.max_rounded_share) < 1:
-            edges = edge_sharpness(xyz, ctx.curvature, fits, float(ctx.radius or 0.058), sample=sample)
+            edges = edge_sharpness(xyz, ctx.curvature, fits, radius, sample=sample)
             if cfg.rounded_plane_weight < 1:
                 rounded = rounded_planes(*edges, cfg.min_edge_sharpness, cfg.edge_max_plane_curvature)
                 weight = np.where(rounded, cfg.rounded_plane_weight, 1.0)
@@ -1236,7 +1237,7 @@ def planes_stage(ctx, cfg) -> None:
     sample = cloud_sample(xyz, 0.1) if tests and len(xyz) else None
     with _SetPool(cfg.workers, (xyz, ctx.normals), cfg.parallel_min_points, n_points=int(flat.sum())) as pool:
         fits, lab, pa, pmeans, edges = _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma,
-                                                     sample)
+                                                     sample, r)
     area = np.array([pa[lab == k].sum() for k in range(nsets)]) if fits else np.zeros(nsets)
     largest = np.array([pa[lab == k].max(initial=0.0) for k in range(nsets)]) if fits else np.zeros(nsets)
     total = float(area.sum())
