@@ -305,6 +305,9 @@ class BoltsConfig:
     # verifier keeps the extra false ones down (model card)
     protrusion: bool = True
     protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
+    # and also along the normals at these scales (a point protrudes along any of them): on
+    # rough rock one scale's normal is 30 deg or more off for a quarter of the bolts
+    protrusion_more_normal_scales_m: tuple[float, ...] = ()
     # lateral annulus (beyond a nut, over the plate) whose points must all lie ... (6-15 cm
     # until 2026-12-18; 4-8 cm: validation 1080-1082, 233 of 258 bolts in the ROIs instead
     # of 224, bolts beside a rock step or in a pocket 8-15 cm off; model card)
@@ -355,6 +358,10 @@ class BoltsConfig:
         _check(0 < self.protrusion_ring_inner_m < self.protrusion_ring_outer_m <= 0.5,
                "bolts.protrusion_ring_inner_m/protrusion_ring_outer_m",
                (self.protrusion_ring_inner_m, self.protrusion_ring_outer_m), "0 < inner < outer <= 0.5 m")
+        more = self.protrusion_more_normal_scales_m
+        _check(isinstance(more, (tuple, list)) and len(more) <= 4
+               and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 5 for v in more),
+               "bolts.protrusion_more_normal_scales_m", more, "a list of at most 4 scales, each 0..5 m")
         for name in ("protrusion_normal_scale_m", "protrusion_min_height_m", "protrusion_ring_height_m",
                      "protrusion_link_m", "protrusion_skip_m"):
             _check(0 < getattr(self, name) <= 2, f"bolts.{name}", getattr(self, name), "0..2 m")

@@ -1069,6 +1069,30 @@ def test_protrusion_finds_a_stub_bolt_and_not_a_rock_step_or_knob(arch):
     assert len(protrusion_centres(cent, curv, lin, BoltsConfig(), covered=head[None])) == 0
 
 
+def test_a_point_protrudes_along_the_normal_of_any_scale(arch):
+    """At 5 cm the thinned surface holds too few points for a normal anywhere, so that scale
+    alone finds nothing; with 0.4 m among ``protrusion_more_normal_scales_m`` the stub is
+    found as with 0.4 m alone, and nothing else is."""
+    from compute.bolts.protrusion import normal_scales, protrusion_centres
+
+    full, head, edge, top, cent, curv, lin = arch
+    assert len(protrusion_centres(cent, curv, lin, BoltsConfig(protrusion_normal_scale_m=0.05))) == 0
+    both = BoltsConfig(protrusion_normal_scale_m=0.05, protrusion_more_normal_scales_m=(0.4,))
+    assert normal_scales(both) == (0.05, 0.4)
+    c = protrusion_centres(cent, curv, lin, both)
+    assert np.allclose(np.sort(c, axis=0), np.sort(protrusion_centres(cent, curv, lin, BoltsConfig()), axis=0))
+    assert len(c) >= 1 and np.linalg.norm(c - head, axis=1).min() < 0.06
+
+
+def test_protrusion_scales_option_is_checked():
+    from compute.errors import InputError
+
+    for bad in ((0.0,), (0.4,) * 5, ("a",), 0.8):
+        with pytest.raises(InputError, match="protrusion_more_normal_scales_m"):
+            BoltsConfig(protrusion_more_normal_scales_m=bad).validate()
+    BoltsConfig(protrusion_more_normal_scales_m=[0.2, 0.8]).validate()  # a JSON list
+
+
 def test_bar_piece_points_are_the_members_of_bar_piece_rois():
     from compute.bolts.roi import RoiSet
     from compute.bolts.stage import bar_piece_points

@@ -71,7 +71,7 @@ def test_round_trip_through_wire_bytes():
 
 def test_options_round_trip_keeps_types():
     opts = {"voxel": {"size_m": 0.03}, "outliers": {"k": 8}, "usd": {"enabled": False},
-            "bolts": {"method": "geometric", "weights": None}}
+            "bolts": {"method": "geometric", "weights": None, "protrusion_more_normal_scales_m": [0.2, 0.8]}}
     back = convert.options_from_proto(convert.options_to_proto(opts))
     assert back == opts
     assert type(back["outliers"]["k"]) is int and type(back["voxel"]["size_m"]) is float

@@ -164,10 +164,17 @@ def protrudes(xyz: np.ndarray, query: np.ndarray, normal: np.ndarray, cfg, grid=
     return out
 
 
+def normal_scales(cfg) -> tuple[float, ...]:
+    """The surface-normal scales (m) a point may protrude along: ``protrusion_normal_scale_m``
+    then ``protrusion_more_normal_scales_m``."""
+    return (float(cfg.protrusion_normal_scale_m), *(float(v) for v in cfg.protrusion_more_normal_scales_m))
+
+
 def protrusion_centres(xyz: np.ndarray, curvature: np.ndarray, linearity: np.ndarray, cfg,
                        covered: np.ndarray | None = None, reference: bool = False) -> np.ndarray:
     """ROI centres (C, 3): one per connected group (``protrusion_link_m``) of protruding
-    points of the processed cloud xyz (N, 3) (curvature, linearity (N,)), except groups
+    points of the processed cloud xyz (N, 3) (curvature, linearity (N,)); a point protrudes
+    if it does along the surface normal at any of ``normal_scales``. Except groups
     within ``protrusion_skip_m`` of a centre in ``covered`` (K, 3). ``cfg``: BoltsConfig;
     ``reference``: the plain ``protrudes_reference`` instead of the kernel."""
     from scipy.spatial import cKDTree
@@ -178,9 +185,6 @@ def protrusion_centres(xyz: np.ndarray, curvature: np.ndarray, linearity: np.nda
         return np.zeros((0, 3))
     query = np.flatnonzero((curvature > np.percentile(curvature, cfg.curvature_percentile))
                            | (linearity > np.percentile(linearity, cfg.bar_linearity_percentile)))
-    normal, known = surface_normals(xyz, cfg.protrusion_normal_scale_m)
-    query = query[np.any(normal[query] != 0, axis=1)]
-    normal, known = normal[query], known[query]
     if reference:
         def test(q, n):
             return protrudes_reference(xyz, q, n, cfg)
@@ -189,10 +193,15 @@ def protrusion_centres(xyz: np.ndarray, curvature: np.ndarray, linearity: np.nda
 
         def test(q, n):
             return protrudes(xyz, q, n, cfg, grid)
-    keep = test(query, normal)
-    u = np.flatnonzero(~known)  # the open side unknown: standing out on either side
-    if len(u):
-        keep[u] |= test(query[u], -normal[u])
+    keep = np.zeros(len(query), bool)
+    for scale in normal_scales(cfg):
+        normal, known = surface_normals(xyz, scale)
+        normal, known = normal[query], known[query]
+        todo = np.flatnonzero(~keep & np.any(normal != 0, axis=1))
+        keep[todo] = test(query[todo], normal[todo])
+        u = todo[~keep[todo] & ~known[todo]]  # the open side unknown: standing out on either side
+        if len(u):
+            keep[u] = test(query[u], -normal[u])
     top = query[keep]
     if len(top) == 0:
         return np.zeros((0, 3))

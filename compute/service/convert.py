@@ -203,6 +203,8 @@ def options_to_proto(options: dict | None) -> dict:
                 ov = spb.OptionValue(double_value=v)
             elif isinstance(v, str):
                 ov = spb.OptionValue(string_value=v)
+            elif isinstance(v, (list, tuple)) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+                ov = spb.OptionValue(number_list=spb.NumberList(values=[float(x) for x in v]))
             else:
                 raise TypeError(f"option {stage}.{k}: unsupported value type {type(v).__name__}")
             out[f"{stage}.{k}"] = ov
@@ -219,5 +221,6 @@ def options_from_proto(opts) -> dict:
         kind = ov.WhichOneof("kind")
         if kind is None:
             raise ValueError(f"option {key} has no value")
-        out.setdefault(stage, {})[name] = None if kind == "null_value" else getattr(ov, kind)
+        value = None if kind == "null_value" else getattr(ov, kind)
+        out.setdefault(stage, {})[name] = list(value.values) if kind == "number_list" else value
     return out

@@ -86,18 +86,26 @@ class ScanInfo(_message.Message):
     def __init__(self, scan_id: _Optional[str] = ..., sha256: _Optional[str] = ..., file_name: _Optional[str] = ..., format: _Optional[str] = ..., size_bytes: _Optional[int] = ..., deduplicated: _Optional[bool] = ..., origin: _Optional[str] = ..., created_unix: _Optional[float] = ...) -> None: ...
 
 class OptionValue(_message.Message):
-    __slots__ = ("bool_value", "int_value", "double_value", "string_value", "null_value")
+    __slots__ = ("bool_value", "int_value", "double_value", "string_value", "null_value", "number_list")
     BOOL_VALUE_FIELD_NUMBER: _ClassVar[int]
     INT_VALUE_FIELD_NUMBER: _ClassVar[int]
     DOUBLE_VALUE_FIELD_NUMBER: _ClassVar[int]
     STRING_VALUE_FIELD_NUMBER: _ClassVar[int]
     NULL_VALUE_FIELD_NUMBER: _ClassVar[int]
+    NUMBER_LIST_FIELD_NUMBER: _ClassVar[int]
     bool_value: bool
     int_value: int
     double_value: float
     string_value: str
     null_value: bool
-    def __init__(self, bool_value: _Optional[bool] = ..., int_value: _Optional[int] = ..., double_value: _Optional[float] = ..., string_value: _Optional[str] = ..., null_value: _Optional[bool] = ...) -> None: ...
+    number_list: NumberList
+    def __init__(self, bool_value: _Optional[bool] = ..., int_value: _Optional[int] = ..., double_value: _Optional[float] = ..., string_value: _Optional[str] = ..., null_value: _Optional[bool] = ..., number_list: _Optional[_Union[NumberList, _Mapping]] = ...) -> None: ...
+
+class NumberList(_message.Message):
+    __slots__ = ("values",)
+    VALUES_FIELD_NUMBER: _ClassVar[int]
+    values: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, values: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class SubmitJobRequest(_message.Message):
     __slots__ = ("scan_id", "options", "label")
