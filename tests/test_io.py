@@ -184,3 +184,26 @@ def test_a_bad_text_row_is_named_by_its_line_in_the_file(tmp_path, cloud):
     with pytest.raises(InputError, match=r"'abc'.* at line 202, column 3") as e:
         read_points(p)
     assert str(p) in str(e.value)
+
+
+def test_atomic_writes_get_the_permissions_of_a_plain_write(tmp_path):
+    """mkstemp makes owner-only files; results other tools (a web server, a colleague's
+    account) read must get what ``open(path, "w")`` would give, and a replaced file keeps
+    its own permissions."""
+    import os
+    import stat
+
+    from compute.atomic import atomic_write_text, new_file_mode
+
+    old = os.umask(0o027)
+    try:
+        assert new_file_mode() == 0o640
+        atomic_write_text(tmp_path / "new.json", "{}")
+        plain = tmp_path / "plain.json"
+        plain.write_text("{}")
+        assert stat.S_IMODE((tmp_path / "new.json").stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o640
+        os.chmod(plain, 0o604)
+        atomic_write_text(plain, "[]")
+        assert plain.read_text() == "[]" and stat.S_IMODE(plain.stat().st_mode) == 0o604
+    finally:
+        os.umask(old)
