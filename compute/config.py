@@ -294,10 +294,10 @@ class BoltsConfig:
     # the lowest threshold whose validation precision meets 0.97 (drives 1080-1082 and
     # 1090-1098 with the rounded liner, 438 bolts, mean of sampling seeds 0-2; trees fitted on
     # seeds 1000-1039 and 1100-1139 simulated with both liners, the 4-8 cm protrusion
-    # annulus, for the segmenter's run 6): 0.65 -> 345.0 TP / 9.3 FP (P 0.974, R 0.788; 0.60:
-    # 346.7 / 11.3, P 0.968). The previous segmenter with its trees: 0.65 -> 335.3 / 10.0
-    # (model card)
-    min_verifier_prob: float = 0.65
+    # annulus and the protrusion normals at 0.4, 0.2 and 0.8 m, for the segmenter's run 6):
+    # 0.55 -> 351.3 TP / 10.3 FP (P 0.971, R 0.802; 0.60: 349.0 / 7.7). With the 0.4 m
+    # normals alone and their trees: 0.65 -> 345.0 / 9.3 (P 0.974, R 0.788) (model card)
+    min_verifier_prob: float = 0.55
     min_bolt_score: float = 0.85  # verifier off: a detection's mean bar probability (best F1 on validation drives 1090-1092)
     # protrusion candidates (compute/bolts/protrusion.py): also one ROI per group of points
     # standing clear above all the surface around them (short bars on big plates). On
@@ -306,8 +306,10 @@ class BoltsConfig:
     protrusion: bool = True
     protrusion_normal_scale_m: float = 0.4  # excavation-surface normal from the processed cloud within this
     # and also along the normals at these scales (a point protrudes along any of them): on
-    # rough rock one scale's normal is 30 deg or more off for a quarter of the bolts
-    protrusion_more_normal_scales_m: tuple[float, ...] = ()
+    # rough rock one scale's normal is 30 deg or more off for a quarter of the bolts.
+    # Validation 1080-1082, 1090-1098: 412 of 438 bolts in the ROIs instead of 398 (0.8 m
+    # alone: 405), for 3,351 ROIs instead of 2,343 (model card)
+    protrusion_more_normal_scales_m: tuple[float, ...] = (0.2, 0.8)
     # lateral annulus (beyond a nut, over the plate) whose points must all lie ... (6-15 cm
     # until 2026-12-18; 4-8 cm: validation 1080-1082, 233 of 258 bolts in the ROIs instead
     # of 224, bolts beside a rock step or in a pocket 8-15 cm off; model card)

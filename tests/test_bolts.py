@@ -1034,6 +1034,12 @@ def test_surface_normals_point_into_the_drive(arch):
     cos = np.einsum("ij,ij->i", n, towards_axis)
     assert known.mean() > 0.95
     assert np.mean(cos[known] > 0.9) > 0.97
+    # several scales in one pass (shared thinning and seed cells): each as on its own
+    from compute.bolts.protrusion import surface_normals_at
+
+    for (nn, kk), sc in zip(surface_normals_at(cent, (0.2, 0.4)), (0.2, 0.4)):
+        n1, k1 = surface_normals(cent, sc)
+        assert np.array_equal(nn, n1) and np.array_equal(kk, k1)
 
 
 def test_protrudes_kernel_equals_the_reference(arch):
@@ -1076,11 +1082,13 @@ def test_a_point_protrudes_along_the_normal_of_any_scale(arch):
     from compute.bolts.protrusion import normal_scales, protrusion_centres
 
     full, head, edge, top, cent, curv, lin = arch
-    assert len(protrusion_centres(cent, curv, lin, BoltsConfig(protrusion_normal_scale_m=0.05))) == 0
+    alone = BoltsConfig(protrusion_normal_scale_m=0.05, protrusion_more_normal_scales_m=())
+    assert len(protrusion_centres(cent, curv, lin, alone)) == 0
     both = BoltsConfig(protrusion_normal_scale_m=0.05, protrusion_more_normal_scales_m=(0.4,))
     assert normal_scales(both) == (0.05, 0.4)
     c = protrusion_centres(cent, curv, lin, both)
-    assert np.allclose(np.sort(c, axis=0), np.sort(protrusion_centres(cent, curv, lin, BoltsConfig()), axis=0))
+    at_04 = BoltsConfig(protrusion_more_normal_scales_m=())
+    assert np.allclose(np.sort(c, axis=0), np.sort(protrusion_centres(cent, curv, lin, at_04), axis=0))
     assert len(c) >= 1 and np.linalg.norm(c - head, axis=1).min() < 0.06
 
 
@@ -1330,8 +1338,8 @@ def test_a_simulated_drive_without_bolts_reports_none(tmp_path):
     cm out of the back and thickening towards the rock like a bar, nut and plate), lumps of
     sprayed liner and a distractor pass the verifier now and then. Measured on the
     bolt-free drives 102-106 with the committed segmenter and verifier, sampling seeds
-    0 / 1 / 2: 102 none at seeds 0 and 1, one at 2; 103 2, 1, 2 (liner lumps); 104 1, 1, 1
-    (a distractor); 105 0, 1, 1; 106 none (model card: with the previous segmenter none at
+    0 / 1 / 2: 102 none at seeds 0 and 1, one at 2; 103 2, 2, 1 (liner lumps); 104 1, 1, 1
+    (a distractor); 105 1, 1, 1; 106 none (model card: with the previous segmenter none at
     seed 0)."""
     from compute.pipeline import default_config, run_pipeline
     from compute.synthetic.config import SimConfig

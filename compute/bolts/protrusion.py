@@ -16,7 +16,13 @@ centroid of the scan's 1 m slice across the drive (whose axis is the direction t
 surface normals are square to), and along that axis towards the middle of the scan (a
 face). So the detector assumes a drive or similar elongated opening, as scanned
 underground; where that direction lies (nearly) in the surface (a lone flat patch), a
-point may stand out on either side.
+point may stand out on either side. On blocky rock one scale's normal follows a joint face
+or an overbreak rather than the excavation (at 0.4 m, 22 of 82 bolts on validation drive
+1080 had it 30 deg or more off the simulator's design normal; the 7 bolts it left outside
+every ROI had it 15-61 deg off), so with ``protrusion_more_normal_scales_m`` a point also
+counts when it stands out along the normal of another scale. No one scale is right for
+every bolt: the design normal itself in place of the 0.4 m one put fewer validation bolts
+in ROIs (389 of 438 against 398).
 
 Only points among the highest curvature or linearity (the stage's percentiles, about a
 fifth of the points) are queried: on the validation drives every bolt with a protruding
@@ -94,26 +100,34 @@ def surface_normals(xyz: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarr
     (N,) bool: the side is known, i.e. the inward direction lies ``SIDE_MIN_DEG`` or more
     out of the surface's plane (on a lone flat patch it lies in the plane, and either side
     may be the open one)."""
+    return next(surface_normals_at(xyz, (scale,)))
+
+
+def surface_normals_at(xyz: np.ndarray, scales):
+    """``surface_normals`` for each of ``scales`` (m) in turn (a generator of (normals (N, 3),
+    known (N,)) pairs); the thinned cloud and the seed cells are computed once for all of
+    them."""
     from compute.bolts.kernel import ball_moments
 
     fine = _centroids(*_grid(xyz, THIN_CELL_M))  # the surface, thinned
-    ps, b = _grid(fine, scale / 2)
     pg, g = _grid(xyz, SEED_CELL_M)
     per = g.end - g.start
     seeds = _centroids(pg, g)
     S = len(seeds)
-    count, mean, cov = np.zeros(S, np.int64), np.zeros((S, 3)), np.zeros((S, 3, 3))
-    ball_moments(ps, b.keys, b.start, b.end, b.lo, b.cell, b.dims, seeds, float(scale), count, mean, cov)
-    n = np.linalg.eigh(cov)[1][:, :, 0]
-    n[count < 10] = 0.0
-    d = inward(seeds, per.astype(np.float64), n)
-    cos = np.einsum("ij,ij->i", n, d) / np.maximum(np.linalg.norm(d, axis=1), 1e-12)
-    n *= np.where(cos < 0, -1.0, 1.0)[:, None]
-    known = np.abs(cos) >= np.sin(np.radians(SIDE_MIN_DEG))
-    out, side = np.empty((len(xyz), 3)), np.empty(len(xyz), bool)
-    out[g.order] = np.repeat(n, per, axis=0)
-    side[g.order] = np.repeat(known, per)
-    return out, side
+    for scale in scales:
+        ps, b = _grid(fine, scale / 2)
+        count, mean, cov = np.zeros(S, np.int64), np.zeros((S, 3)), np.zeros((S, 3, 3))
+        ball_moments(ps, b.keys, b.start, b.end, b.lo, b.cell, b.dims, seeds, float(scale), count, mean, cov)
+        n = np.linalg.eigh(cov)[1][:, :, 0]
+        n[count < 10] = 0.0
+        d = inward(seeds, per.astype(np.float64), n)  # the drive's axis comes from these normals
+        cos = np.einsum("ij,ij->i", n, d) / np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        n *= np.where(cos < 0, -1.0, 1.0)[:, None]
+        known = np.abs(cos) >= np.sin(np.radians(SIDE_MIN_DEG))
+        out, side = np.empty((len(xyz), 3)), np.empty(len(xyz), bool)
+        out[g.order] = np.repeat(n, per, axis=0)
+        side[g.order] = np.repeat(known, per)
+        yield out, side
 
 
 def protrudes_reference(xyz: np.ndarray, query: np.ndarray, normal: np.ndarray, cfg) -> np.ndarray:
@@ -194,8 +208,7 @@ def protrusion_centres(xyz: np.ndarray, curvature: np.ndarray, linearity: np.nda
         def test(q, n):
             return protrudes(xyz, q, n, cfg, grid)
     keep = np.zeros(len(query), bool)
-    for scale in normal_scales(cfg):
-        normal, known = surface_normals(xyz, scale)
+    for normal, known in surface_normals_at(xyz, normal_scales(cfg)):
         normal, known = normal[query], known[query]
         todo = np.flatnonzero(~keep & np.any(normal != 0, axis=1))
         keep[todo] = test(query[todo], normal[todo])

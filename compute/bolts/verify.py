@@ -251,6 +251,7 @@ def main(argv=None) -> int:
 
     from compute.atomic import atomic_write_text
     from compute.bolts.evaluate import is_eval_seed
+    from compute.bolts.protrusion import normal_scales
     from compute.bolts.stage import check_models
     from compute.bolts.train import _seeds
     from compute.errors import InputError
@@ -296,7 +297,8 @@ def main(argv=None) -> int:
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
     X, y = np.concatenate(Xs), np.concatenate(ys)
     v = fit(X, y, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()),
-                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion), "shotcrete_round_m": liners},
+                   "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion),
+                   "protrusion_normal_scales_m": list(normal_scales(bcfg)), "shotcrete_round_m": liners},
             max_iter=a.max_iter, max_leaf_nodes=a.max_leaf_nodes)
     atomic_write_text(a.out, v.to_json() + "\n")
     print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true), {len(v.trees)} trees "
