@@ -16,6 +16,11 @@ def _check(cond: bool, name: str, value, want: str) -> None:
         raise InputError(f"option {name}={value!r} is out of range ({want})")
 
 
+def is_number(value) -> bool:
+    """An int or a float, not a bool (JSON and protobuf numbers; True is an int in Python)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 _KINDS = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "a string"}
 
 
@@ -34,7 +39,7 @@ def typed_option(name: str, annotation: str, value):
             return value
         if k == "int" and isinstance(value, int) and not isinstance(value, bool):
             return value
-        if k == "float" and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if k == "float" and is_number(value):
             return float(value)
         if k == "str" and isinstance(value, str):
             return value
@@ -362,7 +367,7 @@ class BoltsConfig:
                (self.protrusion_ring_inner_m, self.protrusion_ring_outer_m), "0 < inner < outer <= 0.5 m")
         more = self.protrusion_more_normal_scales_m
         _check(isinstance(more, (tuple, list)) and len(more) <= 4
-               and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 5 for v in more),
+               and all(is_number(v) and 0 < v <= 5 for v in more),
                "bolts.protrusion_more_normal_scales_m", more, "a list of at most 4 scales, each 0..5 m")
         for name in ("protrusion_normal_scale_m", "protrusion_min_height_m", "protrusion_ring_height_m",
                      "protrusion_link_m", "protrusion_skip_m"):

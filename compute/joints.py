@@ -1139,7 +1139,7 @@ def _patches(xyz: np.ndarray, fits: list, areas: np.ndarray, cfg, sample: tuple 
                            sample=sample)
 
 
-def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sample=None, radius=0.058):
+def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sample, radius):
     """The plane extraction passes of ``planes_stage`` -> (fits, set label per fit (P,),
     fit areas (P,), set means from the planes (K, 3), NaN for a set without planes,
     ``edge_sharpness`` of the fits or None where not measured).

@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 from compute import model as m
+from compute.config import is_number
 from rocksupport.v1 import results_pb2 as pb
 
 # dataclass <-> message pairs; list wrappers (JointSetList ...) are handled in Result
@@ -203,7 +204,7 @@ def options_to_proto(options: dict | None) -> dict:
                 ov = spb.OptionValue(double_value=v)
             elif isinstance(v, str):
                 ov = spb.OptionValue(string_value=v)
-            elif isinstance(v, (list, tuple)) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            elif isinstance(v, (list, tuple)) and all(is_number(x) for x in v):
                 ov = spb.OptionValue(number_list=spb.NumberList(values=[float(x) for x in v]))
             else:
                 raise TypeError(f"option {stage}.{k}: unsupported value type {type(v).__name__}")
