@@ -1382,11 +1382,13 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
                        (verify.main, ["--config", str(opts)]), (verify.main, ["--seeds", "5"]),
                        (verify.main, ["--seeds", "1000-x"]), (verify.main, ["--max-leaf-nodes", "1"]),
                        (verify.main, ["--max-iter", "0"]), (verify.main, ["--shotcrete-round", "0,x"]),
-                       (verify.main, ["--shotcrete-round", "0.9"])):
+                       (verify.main, ["--shotcrete-round", "0.9"]), (verify.main, ["--sampling-seeds", "0,x"])):
         with pytest.raises(SystemExit) as e:
             main(argv)
         err = capsys.readouterr().err
         assert e.value.code == 2 and "error: " in err and "Traceback" not in err
+        if "--sampling-seeds" in argv:
+            assert "--sampling-seeds: seeds '0,x'" in err
     assert verify._liners("0,0.05") == [0.0, 0.05] and verify._liners(None) == [0.05]
     assert _seeds("1000-1002, 1050") == [1000, 1001, 1002, 1050]
     for bad in ("x", "1005-1000", "1000-", ""):

@@ -273,6 +273,11 @@ def main(argv=None) -> int:
     p.add_argument("--shotcrete-round", default=None, metavar="M[,M...]",
                    help="simulate the drives with this liner rounding (m; several: every seed with each; "
                         "default: the simulator's, 0.05; the committed verifier: 0,0.05)")
+    p.add_argument("--sampling-seeds", default=None, metavar="K[,K...]",
+                   help="detect on every scan with each of these ROI sampling draws (bolts.sampling_seed), "
+                        "all rows fitted together: one draw moves a sparse bar's probabilities, so more "
+                        "draws show the trees more of how a bolt's and a rock knob's features vary "
+                        "(default: the one of the options, 0; the committed verifier: 0)")
     a = p.parse_args(argv)
     try:
         seeds = _seeds(a.seeds)
@@ -283,22 +288,28 @@ def main(argv=None) -> int:
             raise InputError(f"--seeds {a.seeds}: evaluation seeds (< 1000) are reserved")
         liners = _liners(a.shotcrete_round)
         bcfg = dataclasses.replace(read_config(a.config).bolts, verifier=False)
+        try:
+            draws = [bcfg.sampling_seed] if a.sampling_seeds is None else _seeds(a.sampling_seeds)
+        except InputError as e:
+            raise InputError(f"--sampling-seeds: {e}") from None
         check_models(bcfg)
     except InputError as e:
         p.error(str(e))
     t0 = time.perf_counter()
     Xs, ys = [], []
-    for liner in liners:
-        for s in seeds:
-            X, y = seed_rows(s, Path(a.cache), bcfg, liner)
-            Xs.append(X)
-            ys.append(y)
-            print(f"seed {s} (liner {liner:g} m): {len(y)} detections, {int(y.sum())} true "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    for k in draws:
+        for liner in liners:
+            for s in seeds:
+                X, y = seed_rows(s, Path(a.cache), dataclasses.replace(bcfg, sampling_seed=k), liner)
+                Xs.append(X)
+                ys.append(y)
+                print(f"seed {s} (liner {liner:g} m, sampling seed {k}): {len(y)} detections, {int(y.sum())} "
+                      f"true ({time.perf_counter() - t0:.0f} s)", flush=True)
     X, y = np.concatenate(Xs), np.concatenate(ys)
     v = fit(X, y, {"seeds": seeds, "detections": int(len(y)), "true": int(y.sum()),
                    "weights": str(bcfg.weights or "committed"), "protrusion": bool(bcfg.protrusion),
-                   "protrusion_normal_scales_m": list(normal_scales(bcfg)), "shotcrete_round_m": liners},
+                   "protrusion_normal_scales_m": list(normal_scales(bcfg)), "shotcrete_round_m": liners,
+                   "sampling_seeds": draws},
             max_iter=a.max_iter, max_leaf_nodes=a.max_leaf_nodes)
     atomic_write_text(a.out, v.to_json() + "\n")
     print(f"wrote {a.out}: {len(y)} detections ({int(y.sum())} true), {len(v.trees)} trees "
