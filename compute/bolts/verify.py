@@ -298,9 +298,10 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     Xs, ys = [], []
     for k in draws:
+        cfg_k = dataclasses.replace(bcfg, sampling_seed=k)
         for liner in liners:
             for s in seeds:
-                X, y = seed_rows(s, Path(a.cache), dataclasses.replace(bcfg, sampling_seed=k), liner)
+                X, y = seed_rows(s, Path(a.cache), cfg_k, liner)
                 Xs.append(X)
                 ys.append(y)
                 print(f"seed {s} (liner {liner:g} m, sampling seed {k}): {len(y)} detections, {int(y.sum())} "
