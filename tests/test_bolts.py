@@ -808,6 +808,33 @@ def test_training_stages_carry_their_own_seeds():
     assert [s["shotcrete_round_m"] for s in stages_of(rounded)] == [0.0, 0.0, 0.0, 0.05]
 
 
+def test_model_card_commands_read_back_as_each_runs_seeds(tmp_path):
+    """The card's `train-bolts` commands give each run's own seeds, also when they are not
+    one range (1000-1039 and 1100-1139 must not read as 1000-1139), and the text below the
+    evaluation mark is kept when the card is written again."""
+    import re
+
+    from compute.bolts.card import MARK, write_card
+    from compute.bolts.infer import DEFAULT_WEIGHTS
+    from compute.bolts.train import _seeds, stages_of
+    from compute.bolts.dgcnn import load_model
+    from compute.config import PipelineConfig
+
+    model, meta = load_model(DEFAULT_WEIGHTS)
+    meta = {**meta, "train_seeds": [*range(1000, 1040), *range(1100, 1140)]}
+    card = tmp_path / "docs" / "models" / "card.md"
+    card.parent.mkdir(parents=True)
+    card.write_text(f"old header\n{MARK}\nheld-out notes\n")
+    write_card(card, meta, model, PipelineConfig().bolts)
+    text = card.read_text()
+    got = [_seeds(m) for m in re.findall(r"train-bolts --seeds (\S+)", text)]
+    assert got == [st["train_seeds"] for st in stages_of(meta)] and len(got) >= 2
+    assert got[-1] == meta["train_seeds"] and "--seeds 1000-1039,1100-1139 " in text
+    assert "training seeds 1000-1039,1100-1139 (80 scans)" in text
+    assert text.endswith(f"{MARK}\nheld-out notes\n") and "old header" not in text
+    assert (tmp_path / "docs" / "img" / "bolt-dgcnn-loss.png").stat().st_size > 0
+
+
 def test_training_drives_name_their_liner():
     """Scans simulated with another liner than the simulator's default get their own cache
     files (a creased-liner scan is never read back as a rounded one), and the simulator
@@ -1363,7 +1390,7 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
     from compute.bolts import evaluate, verify
     from compute.bolts.infer import cached_model
     from compute.bolts.stage import check_models
-    from compute.bolts.train import _seeds
+    from compute.bolts.train import _seeds, seeds_text
     from compute.errors import InputError
 
     junk = tmp_path / "junk.pt"
@@ -1391,6 +1418,9 @@ def test_bad_weights_and_seed_lists_are_named_before_any_work(tmp_path, capsys):
             assert "--sampling-seeds: seeds '0,x'" in err
     assert verify._liners("0,0.05") == [0.0, 0.05] and verify._liners(None) == [0.05]
     assert _seeds("1000-1002, 1050") == [1000, 1001, 1002, 1050]
+    for seeds in ([*range(1000, 1040), *range(1100, 1140)], [1090], [1005, 1003, 1004], [7, 8, 10]):
+        assert _seeds(seeds_text(seeds)) == seeds  # the model card's commands read back
+    assert seeds_text([*range(1000, 1040), *range(1100, 1140)]) == "1000-1039,1100-1139"
     for bad in ("x", "1005-1000", "1000-", ""):
         with pytest.raises(InputError, match="seeds"):
             _seeds(bad)

@@ -11,14 +11,14 @@ from pathlib import Path
 MARK = "<!-- evaluation -->"
 
 
-def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
+def write_card(path: Path, meta: dict, model, bcfg) -> None:
     from compute.atomic import atomic_write_text
     from compute.bolts.train import loss_plot
 
     import os
 
     # a run continued with --init carries its earlier stages: render the whole chain
-    from compute.bolts.train import stages_of
+    from compute.bolts.train import seeds_text, stages_of
     from compute.synthetic import SimConfig
 
     stages = stages_of(meta)
@@ -28,8 +28,8 @@ def write_card(path: Path, meta: dict, model, val_data, bcfg) -> None:
             hist.append({**h, "epoch": e0 + h["epoch"], "stage": k + 1})
         e0 += len(st["history"])
     def cmd(k, st):
-        c = (f"    rocksupport train-bolts --seeds {st['train_seeds'][0]}-{st['train_seeds'][-1]} "
-             f"--val-seeds {','.join(map(str, st['val_seeds']))} --epochs {st['epochs']} --lr {st['lr']}")
+        c = (f"    rocksupport train-bolts --seeds {seeds_text(st['train_seeds'])} "
+             f"--val-seeds {seeds_text(st['val_seeds'])} --epochs {st['epochs']} --lr {st['lr']}")
         if st.get("neg_ratio") is not None:
             c += f" --neg-ratio {st['neg_ratio']}"
         if st.get("hard_neg_ratio"):
@@ -111,7 +111,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
 - Simulator (`compute.synthetic`), short drives (`SimConfig.small`) scanned at the
   paper-sized preset's density (angular step drawn per seed in 0.10-0.16 deg), all
   distractors on, the sprayed liner rounded at {stages[-1]['shotcrete_round_m']:g} m (`--shotcrete-round`; 0: it copies the
-  rock's creases). Last run: training seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} scans), validation seeds
+  rock's creases). Last run: training seeds {seeds_text(seeds)} ({len(seeds)} scans), validation seeds
   {', '.join(map(str, meta['val_seeds']))}; both disjoint from the evaluation seeds
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar

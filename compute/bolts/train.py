@@ -36,6 +36,18 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
+def seeds_text(seeds) -> str:
+    """[1000, ..., 1039, 1100, 1101] -> '1000-1039,1100-1101': the shortest text ``_seeds``
+    reads back as the same list (runs of consecutive seeds as ranges, in the list's order)."""
+    from itertools import groupby
+
+    parts = []
+    for _, run in groupby(enumerate(map(int, seeds)), lambda t: t[1] - t[0]):
+        run = [s for _, s in run]
+        parts.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(parts)
+
+
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=str(DEFAULT_OUT), help="weights file to write (default: the committed one)")
     p.add_argument("--seeds", default="1000-1007", help="training simulator seeds, e.g. 1000-1035")
@@ -511,6 +523,6 @@ def main(args: argparse.Namespace) -> int:
     if args.card:
         from compute.bolts.card import write_card
 
-        write_card(Path(args.card), meta, model, va, bcfg)
+        write_card(Path(args.card), meta, model, bcfg)
         print(f"wrote {args.card}")
     return 0
