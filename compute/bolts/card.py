@@ -52,8 +52,9 @@ def write_card(path: Path, meta: dict, model, bcfg) -> None:
     last = hist[-1]
     n_par = sum(p.numel() for p in model.parameters())
     tail = ""
-    if path.is_file() and MARK in path.read_text():
-        tail = path.read_text().split(MARK, 1)[1]
+    old = path.read_text() if path.is_file() else ""
+    if MARK in old:
+        tail = old.split(MARK, 1)[1]
     seeds = meta["train_seeds"]
     rows = "\n".join(
         f"| {h['stage']} | {h['epoch']} | {h['loss']:.4f} | {h['val_loss']:.4f} | {h.get('val_iou', 0):.3f} | "
@@ -112,7 +113,7 @@ this machine's CPU by {len(stages)} run(s) of `train-bolts`, each continuing fro
   paper-sized preset's density (angular step drawn per seed in 0.10-0.16 deg), all
   distractors on, the sprayed liner rounded at {stages[-1]['shotcrete_round_m']:g} m (`--shotcrete-round`; 0: it copies the
   rock's creases). Last run: training seeds {seeds_text(seeds)} ({len(seeds)} scans), validation seeds
-  {', '.join(map(str, meta['val_seeds']))}; both disjoint from the evaluation seeds
+  {seeds_text(meta['val_seeds'])}; both disjoint from the evaluation seeds
   (101, 201-203, 301, ...), which `train-bolts` refuses.
 - ROIs: {meta['train_rois']:,} training ROIs, of which {meta['train_bolt_rois']:,} hold a bolt bar
   (>= 5 bar points) and {meta['train_free_rois']:,} none; each epoch uses every bolt ROI and a fresh
