@@ -251,6 +251,11 @@ class BoltsConfig:
     roi_feature_radius_m: float = 0.025  # covariance radius for ROI points (full resolution)
     instance_link_m: float = 0.03  # bar points closer than this belong to one bolt
     min_bolt_points: int = 20  # full-resolution bar points for a bolt (chosen on validation seeds)
+    # outlier removal drops some of a sparse bar's points (9 of 438 validation bolts keep under 20
+    # bar points): the dropped full-resolution points within this of a group's points count
+    # towards min_bolt_points too (0: off). Off: at 0.02 m, verifier refitted, more bolts on
+    # validation but more false ones held out (model card)
+    removed_count_m: float = 0.0
     # the collar lies at most this far beyond the bar points' inner end along the axis
     # (nut 2 cm, domed plate and gap; validation 1090-1092: 99 % of true collars within 7 cm)
     collar_max_depth_m: float | None = 0.06
@@ -347,6 +352,7 @@ class BoltsConfig:
         _check(self.collar_max_depth_m is None or 0 <= self.collar_max_depth_m <= 1, "bolts.collar_max_depth_m",
                self.collar_max_depth_m, "None or 0..1 m")
         _check(self.min_bolt_points >= 3, "bolts.min_bolt_points", self.min_bolt_points, ">= 3")
+        _check(0 <= self.removed_count_m <= 0.1, "bolts.removed_count_m", self.removed_count_m, "0..0.1 m")
         _check(self.head_cap_max_points >= 0, "bolts.head_cap_max_points", self.head_cap_max_points, ">= 0")
         _check(50 <= self.bar_linearity_percentile < 100, "bolts.bar_linearity_percentile",
                self.bar_linearity_percentile, "50..100")

@@ -1159,6 +1159,50 @@ def test_a_bolt_seen_only_in_a_protrusion_roi_needs_the_protrusion_score(arch):
     assert len(detect(cent, curv, full, strict, linearity=lin).bolts) == 1
 
 
+
+def test_removed_near_counts_each_dropped_point_once_as_a_plain_distance_test():
+    """Per group, the dropped points within the radius of any of its points, each once
+    (two groups may share one), as a brute-force distance matrix counts them."""
+    from compute.bolts.stage import removed_near
+
+    rng = np.random.default_rng(5)
+    removed = rng.uniform(0, 0.5, (3000, 3))
+    groups = [rng.uniform(0, 0.5, (k, 3)) for k in (1, 4, 12)] + [removed[:3] + 0.001, np.array([[5.0, 5, 5]])]
+    got = removed_near(groups, removed, 0.03)
+    want = [int((np.linalg.norm(removed[:, None] - g[None], axis=2) <= 0.03).any(1).sum()) for g in groups]
+    assert got.tolist() == want and want[3] >= 3 and want[4] == 0
+    assert removed_near(groups, None, 0.03).tolist() == [0] * 5
+    assert removed_near(groups, removed, 0.0).tolist() == [0] * 5
+    assert removed_near([], removed, 0.03).tolist() == []
+
+
+def test_points_outlier_removal_dropped_beside_a_bar_count_towards_its_size(arch):
+    """A bar whose labelled points fall short of ``min_bolt_points`` is a bolt when the
+    points outlier removal dropped beside it make up the difference (``removed_count_m``),
+    not when they lie elsewhere or the option is off."""
+    from dataclasses import replace
+
+    from compute.bolts.stage import detect
+
+    full, head, edge, top, cent, curv, lin = arch
+    cfg = replace(BoltsConfig(), verifier=False, protrusion=True, protrusion_min_bolt_score=0.0, removed_count_m=0.02)
+    det = detect(cent, curv, full, cfg, linearity=lin)
+    assert len(det.bolts) == 1
+    k = int((det.pool_bolt_id == 0).sum())
+    short = replace(cfg, min_bolt_points=k + 6)
+    assert not detect(cent, curv, full, short, linearity=lin).bolts
+    bar = det.rois.pool_xyz[det.pool_bolt_id == 0]
+    beside = bar[:6] + [0.005, 0, 0]  # dropped returns 5 mm off the bar
+    found = detect(cent, curv, full, short, linearity=lin, removed_xyz=beside)
+    assert len(found.bolts) == 1 and np.linalg.norm(found.bolts[0].head - det.bolts[0].head) < 1e-9
+    assert not detect(cent, curv, full, short, linearity=lin, removed_xyz=beside + [0.3, 0, 0]).bolts
+    assert not detect(cent, curv, full, replace(short, removed_count_m=0.0), linearity=lin, removed_xyz=beside).bolts
+    from compute.errors import InputError
+
+    for bad in (-0.01, 0.5):
+        with pytest.raises(InputError, match="removed_count_m"):
+            replace(cfg, removed_count_m=bad).validate()
+
 # ---- detection verifier ----------------------------------------------------------------------
 def test_verifier_probability_equals_sklearn_on_the_same_fit():
     """``Verifier.prob`` (numpy, over the exported trees) is scikit-learn's predict_proba of

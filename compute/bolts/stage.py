@@ -115,6 +115,24 @@ def bar_piece_points(rois: RoiSet) -> np.ndarray | None:
     return seen
 
 
+def removed_near(groups: list[np.ndarray], removed_xyz: np.ndarray | None, radius: float) -> np.ndarray:
+    """(G,) int64: per group of points (K_g, 3), how many of the points outlier removal
+    dropped, removed_xyz (O, 3), lie within radius (m) of any of its points (0 without any)."""
+    out = np.zeros(len(groups), np.int64)
+    if not groups or removed_xyz is None or len(removed_xyz) == 0 or radius <= 0:
+        return out
+    from compute.bolts.roi import _near_cells_mask
+
+    near = removed_xyz[_near_cells_mask(removed_xyz, np.concatenate(groups), radius)]
+    if len(near) == 0:
+        return out
+    tree = cKDTree(near)
+    for i, g in enumerate(groups):
+        hits = tree.query_ball_point(g, radius)
+        out[i] = len(set().union(*hits)) if len(hits) else 0
+    return out
+
+
 def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
            progress=None, linearity=None, removed_xyz=None) -> Detection:
     """Bolts in a processed cloud xyz (N, 3) with curvature (N,) and linearity (N,) (needed
@@ -138,7 +156,11 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
     if is_bolt.any():
         bidx = np.flatnonzero(is_bolt)
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
-        groups = [(bidx[g], float(prob[bidx[g]].mean())) for g in label_groups(lab) if len(g) >= cfg.min_bolt_points]
+        groups = [bidx[g] for g in label_groups(lab)]
+        size = np.array([len(g) for g in groups])
+        small = np.flatnonzero((size < cfg.min_bolt_points) & (size >= 3))  # a line needs 3 points of its own
+        size[small] += removed_near([rois.pool_xyz[groups[i]] for i in small], removed_xyz, cfg.removed_count_m)
+        groups = [(m, float(prob[m].mean())) for m, k in zip(groups, size) if k >= cfg.min_bolt_points]
         seen = bar_piece_points(rois)
         verify = cfg.verifier and cfg.method == "dgcnn"
         if not verify:  # a group seen only in protrusion ROIs (more rock steps and knobs there) needs the higher score
