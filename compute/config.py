@@ -182,6 +182,9 @@ class JointPlanesConfig:
     set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
     single_joint_share: float = 0.8  # ... a set whose largest joint holds more than this share of its plane area is one joint, not a set (1: off) ...
     single_joint_merge_deg: float = 30.0  # ... and joins the nearest set within this angle
+    # a joint holding at least this share of its set's plane area joins the set nearest it by the means
+    # without it (joints.persistent_joints; 1: off): one joint is one sample of a set's scatter
+    persistent_joint_share: float = 0.1
     candidate_min_deg: float = 30.0  # a set found only among the poles no set took must end this far from the others (joint_sets.residual_share)
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
@@ -222,6 +225,8 @@ class JointPlanesConfig:
         _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")
+        _check(0 < self.persistent_joint_share <= 1, "joint_planes.persistent_joint_share",
+               self.persistent_joint_share, "0..1 (1: off)")
         _check(0 <= self.single_joint_merge_deg <= 90, "joint_planes.single_joint_merge_deg",
                self.single_joint_merge_deg, "0..90 deg")
         _check(self.seam_spacing_factor == 0 or 1 <= self.seam_spacing_factor <= 20,

@@ -763,11 +763,62 @@ def largest_joint_share(normals: np.ndarray, centroids: np.ndarray, areas: np.nd
     n, c = np.asarray(normals, dtype=np.float64), np.asarray(centroids, dtype=np.float64)
     best = 0.0
     for i in np.argsort(-a)[:seeds]:
-        d = c - c[i]
-        tol = offset_m + np.linalg.norm(d, axis=1) * np.sin(np.radians(tilt_deg))
-        on = (np.abs(d @ n[i]) <= tol) & (np.abs(n @ n[i]) >= np.cos(np.radians(angle_deg)))
-        best = max(best, float(a[on].sum()))
+        best = max(best, float(a[_on_joint(n, c, i, angle_deg, offset_m, tilt_deg)].sum()))
     return best / float(a.sum())
+
+
+def _on_joint(n: np.ndarray, c: np.ndarray, i: int, angle_deg: float, offset_m: float, tilt_deg: float) -> np.ndarray:
+    """(P,) bool: the planes (normals n (P, 3) unit, centroids c (P, 3) m) on plane i's joint
+    (``largest_joint_share``)."""
+    d = c - c[i]
+    tol = offset_m + np.linalg.norm(d, axis=1) * np.sin(np.radians(tilt_deg))
+    return (np.abs(d @ n[i]) <= tol) & (np.abs(n @ n[i]) >= np.cos(np.radians(angle_deg)))
+
+
+def joint_groups(normals: np.ndarray, centroids: np.ndarray, areas: np.ndarray, angle_deg: float = 10.0,
+                 offset_m: float = 0.1, tilt_deg: float = 1.0) -> np.ndarray:
+    """(P,) int64 joint per plane: the largest plane not yet grouped and the ungrouped planes
+    on its joint (``largest_joint_share``'s test) are one joint, and so on down by area."""
+    n, c = np.asarray(normals, dtype=np.float64), np.asarray(centroids, dtype=np.float64)
+    g = np.full(len(n), -1, np.int64)
+    k = 0
+    for i in np.argsort(-np.asarray(areas, dtype=np.float64), kind="stable"):
+        if g[i] < 0:
+            g[(g < 0) & _on_joint(n, c, i, angle_deg, offset_m, tilt_deg)] = k
+            k += 1
+    return g
+
+
+def _weighted_mean(n: np.ndarray, a: np.ndarray, aw: np.ndarray, on: np.ndarray) -> np.ndarray:
+    """Orientation-tensor mean (3,) of the planes ``on`` by their mean weights aw, by their
+    areas a where all of those are 0 (``mixture_planes``)."""
+    return ori.orientation_tensor_mean(n[on], aw[on] if aw[on].sum() > 1e-12 else a[on])
+
+
+def persistent_joints(n: np.ndarray, centroids: np.ndarray, a: np.ndarray, aw: np.ndarray, comp: np.ndarray,
+                      means: np.ndarray, share: float) -> np.ndarray:
+    """Planes to sets, one persistent joint at a time: comp (P,) set per plane (-1 none) of
+    sets with means (K, 3); n (P, 3) unit normals, centroids (P, 3), areas a and mean
+    weights aw (P,). A joint (``joint_groups``) holding at least ``share`` of its set's plane
+    area is one observation of the set's scatter however many planes it is exposed as, so it
+    must not decide by a mean it pulled: it goes to the set whose mean is nearest its own,
+    its own set's mean taken without it. Returns the new comp (P,)."""
+    out = comp.copy()
+    live = np.array([(comp == j).any() for j in range(len(means))])
+    if live.sum() < 2:
+        return out
+    group = joint_groups(n, centroids, a)
+    for j in np.flatnonzero(live):
+        ink = comp == j
+        for g in np.unique(group[ink]):
+            on = ink & (group == g)
+            if a[on].sum() < share * a[ink].sum() or on.sum() == ink.sum():
+                continue
+            mine = _weighted_mean(n, a, aw, on)
+            ang = np.where(live, ori.axial_angle_deg(mine[None, :], means), np.inf)
+            ang[j] = ori.axial_angle_deg(mine, _weighted_mean(n, a, aw, ink & ~on))
+            out[on] = int(np.argmin(ang))
+    return out
 
 
 def surface_patches(xyz: np.ndarray, centroids: np.ndarray, normals: np.ndarray, areas: np.ndarray,
@@ -896,8 +947,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
                    kappa_range: tuple[float, float] = (5.0, 100.0), merge_spread: float = 0.0,
                    centroids: np.ndarray | None = None, single_joint_share: float = 0.8,
                    single_joint_merge_deg: float = 30.0, tentative: np.ndarray | None = None,
-                   tentative_min_deg: float = 30.0, mean_weight: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   tentative_min_deg: float = 30.0, mean_weight: np.ndarray | None = None,
+                   persistent_joint_share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -932,10 +983,15 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     likelier in which set still go by area): 0 for a plane that ends in rounded edges,
     a sprayed liner over a joint's face rather than the face (bedding drive 303: such
     planes pulled the 83/020 set 2.5 deg off its scanned faces). A set whose planes all
-    have weight 0 keeps the area-weighted mean.
+    have weight 0 keeps the area-weighted mean. With ``centroids`` and
+    ``persistent_joint_share`` < 1, a joint holding at least that share of its set's plane
+    area then joins the set nearest it by the means without it (``persistent_joints``;
+    drive 202: a persistent 55/107 joint, a third of the 64/114 set's area, had pulled the
+    38/108 set's mean to itself, 4.7 deg off both sets).
     Returns (labels (P,): the most likely set, -1 for the background or beyond
     ``max_angle_deg`` of its mean; means (K, 3), NaN for a set left without weight or
-    merged into another; a set a lone joint joined has the area-weighted mean of both).
+    merged into another; a set a lone or persistent joint joined or left has the
+    area-weighted mean of its planes).
     """
     labels, means = relabel_planes(normals, areas, labels, max_angle_deg, iterations=1)
     k = len(means)
@@ -1018,14 +1074,16 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
             if len(cand):
                 target[j] = cand[np.argmin(ang[j, cand])]
     comp = np.where(comp >= 0, target[np.maximum(comp, 0)], -1)
+    changed = np.array([(target == j).sum() > 1 for j in range(len(M))])
+    if centroids is not None and persistent_joint_share < 1:
+        moved = persistent_joints(n, centroids, a, aw, comp, M, persistent_joint_share)
+        changed |= np.isin(np.arange(len(M)), np.concatenate([comp[moved != comp], moved[moved != comp]]))
+        comp = moved
     out = np.where(comp >= 0, ids[np.maximum(comp, 0)], -1)
     means = np.full((k, 3), np.nan)
     for j, kk in enumerate(ids):
         if (comp == j).any():
-            joined = (target == j).sum() > 1
-            on = comp == j
-            wj = aw[on] if aw[on].sum() > 1e-12 else a[on]
-            means[kk] = ori.upward(ori.orientation_tensor_mean(n[on], wj) if joined else M[j])
+            means[kk] = ori.upward(_weighted_mean(n, a, aw, comp == j) if changed[j] else M[j])
     return out, means
 
 
@@ -1198,7 +1256,8 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sampl
         lab, pmeans = mixture_planes(pn, pa, np.array(first), cfg.max_angle_deg, cfg.relabel_iterations,
                                      cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread,
                                      np.array([f.centroid for f in fits]), cfg.single_joint_share,
-                                     cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg, weight)
+                                     cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg, weight,
+                                     cfg.persistent_joint_share)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans

@@ -463,6 +463,45 @@ def test_mixture_planes_folds_a_lone_joint_into_the_set_it_belongs_to():
     assert (lab[lone] == k).all() and (lab[truth == 1] != k).mean() > 0.9
 
 
+
+def test_a_persistent_joint_joins_the_set_nearest_it_by_the_means_without_it():
+    """Drive 202's case: a persistent joint at 55.5/107.4 of the 64-68/114-118 set, exposed
+    as 30 planes (a third of that set's area), which the pole clustering gave to the broad
+    38/108 set. There it pulls that set's mean to itself and EM keeps it, both means 4-5 deg
+    off; with ``persistent_joint_share`` it is one joint, nearer the steep set's mean than
+    the shallow set's mean without it, and joins the steep set. The greedy ``joint_groups``
+    puts all its planes and no other in one joint."""
+    from compute.joints import joint_groups, mixture_planes
+
+    rng = np.random.default_rng(0)
+    parts = []  # (normals, centroids, areas, truth set)
+    for k in range(5):  # the steep set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(66.5 + rng.normal(0, 2.5), 118.3 + rng.normal(0, 4)),
+                                  1.05 * k, 8, rng)
+        parts.append((nn, cc, rng.uniform(0.3, 0.7, 8), 0))
+    nn, cc = _joint_fragments(ori.dip_dd_to_normal(55.5, 107.4), -2.0, 30, rng, kappa=30000.0)
+    parts.append((nn, cc, rng.uniform(0.2, 0.45, 30), 0))  # the persistent joint
+    for k in range(6):  # the shallow set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(38 + rng.normal(0, 4), 108 + rng.normal(0, 6)),
+                                  10 + 1.45 * k, 8, rng)
+        parts.append((nn, cc, rng.uniform(0.4, 0.9, 8), 1))
+    n = np.concatenate([p[0] for p in parts])
+    c = np.concatenate([p[1] for p in parts])
+    area = np.concatenate([p[2] for p in parts])
+    truth = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
+    joint = np.zeros(len(n), bool)
+    joint[40:70] = True
+    g = joint_groups(n, c, area)
+    assert len(np.unique(g[joint])) == 1 and not (g[~joint] == g[joint][0]).any()
+    init = np.where(joint, 1, _assign_nearest(n, [ori.dip_dd_to_normal(66.5, 118.3), ori.dip_dd_to_normal(38, 108)]))
+    truth_means = [ori.orientation_tensor_mean(n[truth == k], area[truth == k]) for k in (0, 1)]
+    kw = dict(iterations=30, background=0.05, kappa_range=(5.0, 100.0), merge_spread=1.0, centroids=c)
+    lab, off = mixture_planes(n, area, init, 25.0, **kw)
+    assert (lab[joint] == 1).all() and min(ori.axial_angle_deg(off[k], truth_means[k]) for k in (0, 1)) > 3.0
+    lab, on = mixture_planes(n, area, init, 25.0, persistent_joint_share=0.1, **kw)
+    assert (lab == truth).all()
+    assert max(ori.axial_angle_deg(on[k], truth_means[k]) for k in (0, 1)) < 0.01
+
 def test_mixture_planes_folds_a_candidate_set_that_drifted_onto_another_set():
     """A candidate from the second pole clustering (``tentative``) that EM pulls within
     30 deg of a set took that set's shallow planes (drive 1082): its planes join the set
