@@ -189,6 +189,10 @@ class JointPlanesConfig:
     min_set_area_share: float = 0.05  # a set's planes must cover this share of all plane area
     min_set_plane_area_m2: float = 0.2  # ... and one of them at least this area
     surface_patch_share: float = 0.3  # ... and at most this share of its planes may be small patches along the excavation surface (1: off) ...
+    # ... holding more than this share of its plane area (0: the count alone). Real sets on drives 201-203,
+    # 206 and 301-305 hold at most 14 % of their area on such patches (the 58/105 set on bedding drive 305,
+    # 34 % of its planes), the wall-texture sets dropped on 301-302 31-46 %
+    surface_patch_area_share: float = 0.2
     surface_patch_area_m2: float = 0.15  # ... patch: a plane under this area ...
     surface_patch_angle_deg: float = 8.0  # ... within this of the excavation surface's normal ...
     surface_scale_m: float = 1.0  # ... taken over the points within this of its centroid
@@ -212,6 +216,8 @@ class JointPlanesConfig:
         _check(0.05 <= self.first_pass_share <= 1, "joint_planes.first_pass_share", self.first_pass_share,
                "0.05..1")
         _check(0 <= self.set_merge_spread <= 5, "joint_planes.set_merge_spread", self.set_merge_spread, "0..5")
+        _check(0 <= self.surface_patch_area_share < 1, "joint_planes.surface_patch_area_share",
+               self.surface_patch_area_share, "0..1")
         _check(0 < self.surface_patch_share <= 1, "joint_planes.surface_patch_share", self.surface_patch_share,
                "0..1 (1: off)")
         _check(0 < self.max_rounded_share <= 1, "joint_planes.max_rounded_share", self.max_rounded_share,

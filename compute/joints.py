@@ -932,14 +932,15 @@ def rounded_share(sharp: np.ndarray, own: np.ndarray, areas: np.ndarray, labels:
     return np.where(total > 0, part / np.maximum(total, 1e-12), 0.0)
 
 
-def surface_patch_share(patch: np.ndarray, labels: np.ndarray, nsets: int) -> np.ndarray:
+def surface_patch_share(patch: np.ndarray, labels: np.ndarray, nsets: int, areas: np.ndarray | None = None) -> np.ndarray:
     """(K,) share of each set's planes that are ``surface_patches`` (patch (P,) bool,
-    labels (P,) set per plane, -1 none)."""
+    labels (P,) set per plane, -1 none); with areas (P,) m2 the share of its plane area."""
     labels = np.asarray(labels)
     on = labels >= 0
-    count = np.bincount(labels[on], minlength=nsets)[:nsets]
-    hits = np.bincount(labels[on & patch], minlength=nsets)[:nsets]
-    return np.where(count > 0, hits / np.maximum(count, 1), 0.0)
+    w = None if areas is None else np.asarray(areas, dtype=np.float64)
+    count = np.bincount(labels[on], weights=None if w is None else w[on], minlength=nsets)[:nsets]
+    hits = np.bincount(labels[on & patch], weights=None if w is None else w[on & patch], minlength=nsets)[:nsets]
+    return np.where(count > 0, hits / np.where(count > 0, count, 1), 0.0)
 
 
 def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
@@ -1269,7 +1270,8 @@ def planes_stage(ctx, cfg) -> None:
     persistence_m, plane_fisher_k, plane_alpha95_deg. Sets are re-estimated from their
     planes (``mixture_planes``); sets without planes, or whose planes cover less than
     cfg.min_set_area_share of all plane area, or more than cfg.surface_patch_share of
-    whose planes are small patches along the excavation surface (``surface_patch_share``),
+    whose planes, holding more than cfg.surface_patch_area_share of its plane area, are
+    small patches along the excavation surface (``surface_patch_share``),
     or more than cfg.max_rounded_share of whose plane area is on planes that end in rounded
     edges (``edge_sharpness``, ``rounded_share``: a sprayed liner), are dropped (and the
     rest renumbered by plane area)."""
@@ -1305,8 +1307,9 @@ def planes_stage(ctx, cfg) -> None:
             and largest[k] >= cfg.min_set_plane_area_m2]
     patches = []
     if fits and cfg.surface_patch_share < 1 and keep:
-        share = surface_patch_share(_patches(xyz, fits, pa, cfg, sample), lab, nsets)
-        patches = [k for k in keep if share[k] > cfg.surface_patch_share]
+        patch = _patches(xyz, fits, pa, cfg, sample)
+        share, area_share = surface_patch_share(patch, lab, nsets), surface_patch_share(patch, lab, nsets, pa)
+        patches = [k for k in keep if share[k] > cfg.surface_patch_share and area_share[k] > cfg.surface_patch_area_share]
         keep = [k for k in keep if k not in patches]
     rounded = []
     if fits and cfg.max_rounded_share < 1 and keep and edges is not None:
@@ -1342,8 +1345,8 @@ def planes_stage(ctx, cfg) -> None:
         dip, dd = ori.normal_to_dip_dd(pmeans[k])
         ctx.result.messages.append(
             f"pole cluster {float(dip):.0f}/{float(dd):03.0f} dropped: over {cfg.surface_patch_share:.0%} of its "
-            f"planes are patches under {cfg.surface_patch_area_m2} m2 along the excavation surface (wall or face "
-            f"texture, not a joint set)")
+            f"planes, and over {cfg.surface_patch_area_share:.0%} of its plane area, are patches under "
+            f"{cfg.surface_patch_area_m2} m2 along the excavation surface (wall or face texture, not a joint set)")
     for k, share in rounded:
         dip, dd = ori.normal_to_dip_dd(pmeans[k])
         ctx.result.messages.append(

@@ -544,6 +544,21 @@ def test_surface_patch_share_flags_small_planes_along_the_wall_only():
     assert share[0] == 1.0 and share[1] == 0.0 and share[2] == 0.0
 
 
+def test_surface_patch_area_share_keeps_a_set_with_many_patches_and_large_faces():
+    """Bedding drive 305's case: a real set parallel to the excavation surface where the
+    drive's shoulder cuts it has many small patches along the surface (34 % of its planes)
+    but most of its area on large faces; a wall-texture set has both. The area share tells
+    them apart; with areas None it is the count share."""
+    from compute.joints import surface_patch_share
+
+    patch = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0], bool)
+    labels = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, -1])
+    areas = np.array([0.1, 0.1, 0.1, 2.0, 1.5, 0.5, 0.8, 0.1, 0.1, 0.1, 0.2, 5.0])
+    count = surface_patch_share(patch, labels, 3)
+    area = surface_patch_share(patch, labels, 3, areas)
+    assert np.allclose(count, [3 / 7, 3 / 4, 0.0]) and np.allclose(area, [0.3 / 5.1, 0.3 / 0.5, 0.0])
+
+
 def _assign_nearest(n, means):
     return np.argmax(np.abs(n @ np.array(means).T), axis=1)
 
