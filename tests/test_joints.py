@@ -422,6 +422,12 @@ def _joint_fragments(normal, offset_m, count, rng, kappa=3000.0):
     return _fisher(m, kappa, count, rng), offset_m * m + uv[:, :1] * e1 + uv[:, 1:] * e2
 
 
+def _stack_parts(parts):
+    """[(normals (k, 3), centroids (k, 3), areas (k,), truth set)] -> the four stacked (P, ...)."""
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]), np.concatenate([np.full(len(p[0]), p[3]) for p in parts]))
+
+
 def test_mixture_planes_folds_a_lone_joint_into_the_set_it_belongs_to():
     """Drive 202's case: a shallow set (joints at 34-50 deg) whose largest exposure is one
     persistent joint at 27/125 (the others at 40-50 deg), fragmented into many planes, beside a tight set at 64/114.
@@ -440,10 +446,7 @@ def test_mixture_planes_folds_a_lone_joint_into_the_set_it_belongs_to():
         nn, cc = _joint_fragments(ori.dip_dd_to_normal(64 + rng.normal(0, 2), 114 + rng.normal(0, 3)),
                                   1.05 * k, 10, rng)
         parts.append((nn, cc, rng.uniform(0.3, 1.2, 10), 1))
-    n = np.concatenate([p[0] for p in parts])
-    c = np.concatenate([p[1] for p in parts])
-    area = np.concatenate([p[2] for p in parts])
-    truth = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
+    n, c, area, truth = _stack_parts(parts)
     lone = np.zeros(len(n), bool)
     lone[sum(len(p[0]) for p in parts[:4]):sum(len(p[0]) for p in parts[:5])] = True
     init = _assign_nearest(n, [ori.dip_dd_to_normal(46, 105), ori.dip_dd_to_normal(64, 114),
@@ -485,10 +488,7 @@ def test_a_persistent_joint_joins_the_set_nearest_it_by_the_means_without_it():
         nn, cc = _joint_fragments(ori.dip_dd_to_normal(38 + rng.normal(0, 4), 108 + rng.normal(0, 6)),
                                   10 + 1.45 * k, 8, rng)
         parts.append((nn, cc, rng.uniform(0.4, 0.9, 8), 1))
-    n = np.concatenate([p[0] for p in parts])
-    c = np.concatenate([p[1] for p in parts])
-    area = np.concatenate([p[2] for p in parts])
-    truth = np.concatenate([np.full(len(p[0]), p[3]) for p in parts])
+    n, c, area, truth = _stack_parts(parts)
     joint = np.zeros(len(n), bool)
     joint[40:70] = True
     g = joint_groups(n, c, area)
