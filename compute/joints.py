@@ -923,24 +923,25 @@ def rounded_share(sharp: np.ndarray, own: np.ndarray, areas: np.ndarray, labels:
     under ``min_sharpness`` where their own curvature own (P,) is at most
     ``max_own_curvature`` (noisier planes, and those with nothing measured along their
     outline, count as not rounded). areas (P,) m2, labels (P,) set per plane, -1 none."""
+    return _set_share(rounded_planes(sharp, own, min_sharpness, max_own_curvature), labels, nsets, areas)
+
+
+def _set_share(flag: np.ndarray, labels: np.ndarray, nsets: int, areas: np.ndarray | None = None) -> np.ndarray:
+    """(K,) share of each set's planes (labels (P,), -1 none) that are flagged (P,) bool, by
+    count, or by area with areas (P,); 0 for a set without planes."""
     labels = np.asarray(labels)
     on = labels >= 0
-    a = np.asarray(areas, dtype=np.float64)
-    rounded = on & rounded_planes(sharp, own, min_sharpness, max_own_curvature)
-    total = np.bincount(labels[on], weights=a[on], minlength=nsets)[:nsets]
-    part = np.bincount(labels[rounded], weights=a[rounded], minlength=nsets)[:nsets]
-    return np.where(total > 0, part / np.maximum(total, 1e-12), 0.0)
+    w = np.ones(len(labels)) if areas is None else np.asarray(areas, dtype=np.float64)
+    hit = on & np.asarray(flag, bool)
+    total = np.bincount(labels[on], weights=w[on], minlength=nsets)[:nsets]
+    part = np.bincount(labels[hit], weights=w[hit], minlength=nsets)[:nsets]
+    return np.where(total > 0, part / np.where(total > 0, total, 1.0), 0.0)
 
 
 def surface_patch_share(patch: np.ndarray, labels: np.ndarray, nsets: int, areas: np.ndarray | None = None) -> np.ndarray:
     """(K,) share of each set's planes that are ``surface_patches`` (patch (P,) bool,
     labels (P,) set per plane, -1 none); with areas (P,) m2 the share of its plane area."""
-    labels = np.asarray(labels)
-    on = labels >= 0
-    w = None if areas is None else np.asarray(areas, dtype=np.float64)
-    count = np.bincount(labels[on], weights=None if w is None else w[on], minlength=nsets)[:nsets]
-    hits = np.bincount(labels[on & patch], weights=None if w is None else w[on & patch], minlength=nsets)[:nsets]
-    return np.where(count > 0, hits / np.where(count > 0, count, 1), 0.0)
+    return _set_share(patch, labels, nsets, areas)
 
 
 def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, max_angle_deg: float,
@@ -1078,7 +1079,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     changed = np.array([(target == j).sum() > 1 for j in range(len(M))])
     if centroids is not None and persistent_joint_share < 1:
         moved = persistent_joints(n, centroids, a, aw, comp, M, persistent_joint_share)
-        changed |= np.isin(np.arange(len(M)), np.concatenate([comp[moved != comp], moved[moved != comp]]))
+        diff = moved != comp
+        changed[comp[diff]] = changed[moved[diff]] = True  # the sets a joint left and joined
         comp = moved
     out = np.where(comp >= 0, ids[np.maximum(comp, 0)], -1)
     means = np.full((k, 3), np.nan)
