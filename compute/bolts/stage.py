@@ -158,8 +158,9 @@ def detect(xyz: np.ndarray, curvature: np.ndarray, full_xyz: np.ndarray, cfg,
         lab = instances(rois.pool_xyz[bidx], cfg.instance_link_m)
         groups = [bidx[g] for g in label_groups(lab)]
         size = np.array([len(g) for g in groups])
-        small = np.flatnonzero((size < cfg.min_bolt_points) & (size >= 3))  # a line needs 3 points of its own
-        size[small] += removed_near([rois.pool_xyz[groups[i]] for i in small], removed_xyz, cfg.removed_count_m)
+        if cfg.removed_count_m > 0:  # off by default: no per-group copies on the hot path
+            small = np.flatnonzero((size < cfg.min_bolt_points) & (size >= 3))  # a line needs 3 points of its own
+            size[small] += removed_near([rois.pool_xyz[groups[i]] for i in small], removed_xyz, cfg.removed_count_m)
         groups = [(m, float(prob[m].mean())) for m, k in zip(groups, size) if k >= cfg.min_bolt_points]
         seen = bar_piece_points(rois)
         verify = cfg.verifier and cfg.method == "dgcnn"
