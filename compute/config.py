@@ -181,6 +181,8 @@ class JointPlanesConfig:
     background_share: float = 0.1  # ... initial share of planes belonging to no set
     set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
     single_joint_share: float = 0.8  # ... a set whose largest joint holds more than this share of its plane area is one joint, not a set (1: off) ...
+    # ... as is a set whose two largest joints hold more than this share (joints.joint_shares; 1: off)
+    two_joint_share: float = 0.9
     single_joint_merge_deg: float = 30.0  # ... and joins the nearest set within this angle
     # a joint holding at least this share of its set's plane area joins the set nearest it by the means
     # without it (joints.persistent_joints; 1: off): one joint is one sample of a set's scatter
@@ -231,6 +233,7 @@ class JointPlanesConfig:
         _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")
+        _check(0.5 <= self.two_joint_share <= 1, "joint_planes.two_joint_share", self.two_joint_share, "0.5..1 (1: off)")
         _check(0 < self.persistent_joint_share <= 1, "joint_planes.persistent_joint_share",
                self.persistent_joint_share, "0..1 (1: off)")
         _check(0 <= self.single_joint_merge_deg <= 90, "joint_planes.single_joint_merge_deg",

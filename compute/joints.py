@@ -795,6 +795,16 @@ def _weighted_mean(n: np.ndarray, a: np.ndarray, aw: np.ndarray, on: np.ndarray)
     return ori.orientation_tensor_mean(n[on], aw[on] if aw[on].sum() > 1e-12 else a[on])
 
 
+def joint_shares(normals: np.ndarray, centroids: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """(J,) share of one set's plane area on each of its joints (``joint_groups``), largest
+    first: normals (P, 3) unit, centroids (P, 3) m, areas (P,) m2; empty for no area."""
+    a = np.asarray(areas, dtype=np.float64)
+    if len(a) == 0 or a.sum() <= 0:
+        return np.zeros(0)
+    ja = np.bincount(joint_groups(normals, centroids, a), weights=a)
+    return np.sort(ja)[::-1] / a.sum()
+
+
 def persistent_joints(n: np.ndarray, centroids: np.ndarray, a: np.ndarray, aw: np.ndarray, comp: np.ndarray,
                       means: np.ndarray, share: float) -> np.ndarray:
     """Planes to sets, one persistent joint at a time: comp (P,) set per plane (-1 none) of
@@ -950,7 +960,7 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
                    centroids: np.ndarray | None = None, single_joint_share: float = 0.8,
                    single_joint_merge_deg: float = 30.0, tentative: np.ndarray | None = None,
                    tentative_min_deg: float = 30.0, mean_weight: np.ndarray | None = None,
-                   persistent_joint_share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                   persistent_joint_share: float = 1.0, two_joint_share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Set means from planes by EM over a mixture of axial Fisher sets and a uniform
     background, then planes to sets.
 
@@ -975,7 +985,11 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     set it belongs to (drive 202: a 12 m2 joint at 26/125 split 38/108 into 26/125 and
     49/105). After EM its planes join the nearest set within ``single_joint_merge_deg``
     that is not a lone joint too (none: it stays a set); EM with the two as one component
-    would leave the joint's planes beyond that set's cone. ``tentative`` (K,) bool marks
+    would leave the joint's planes beyond that set's cone. So is a set whose two largest
+    joints (``joint_shares``) hold more than ``two_joint_share`` of its area (bedding drive
+    304: two persistent joints of the 60/110 set, 18 deg off it, 97 % of a 69.8/92.6 set's
+    area; real sets on drives 201-206 and 301-305 hold at most 84 % on two joints).
+    ``tentative`` (K,) bool marks
     the sets found only among the poles no other set took (``cluster_poles``): one whose
     mean ends within ``tentative_min_deg`` of a set that is not tentative took that set's
     planes (drive 1082: a sub-horizontal candidate from the crown's broken rock ended at
@@ -1068,7 +1082,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
         if centroids is not None and single_joint_share < 1:
             for j in range(len(M)):
                 m = comp == j
-                lone[j] = m.any() and largest_joint_share(n[m], centroids[m], a[m]) > single_joint_share
+                lone[j] = m.any() and (largest_joint_share(n[m], centroids[m], a[m]) > single_joint_share
+                                       or joint_shares(n[m], centroids[m], a[m])[:2].sum() > two_joint_share)
         tent = np.zeros(len(M), bool) if tentative is None else np.asarray(tentative, bool)[ids]
         reach = np.where(lone, single_joint_merge_deg, np.where(tent, tentative_min_deg, -1.0))  # (K,) deg
         for j in np.flatnonzero(reach > 0):
@@ -1260,7 +1275,7 @@ def _plane_passes(ctx, cfg, pool, means, flat, link_r, min_pts, ps, sigma, sampl
                                      cfg.background_share, (5.0, cfg.set_max_kappa), cfg.set_merge_spread,
                                      np.array([f.centroid for f in fits]), cfg.single_joint_share,
                                      cfg.single_joint_merge_deg, tentative, cfg.candidate_min_deg, weight,
-                                     cfg.persistent_joint_share)
+                                     cfg.persistent_joint_share, cfg.two_joint_share)
         if len(pmeans) < nsets:
             pmeans = np.concatenate([pmeans, np.full((nsets - len(pmeans), 3), np.nan)])
         means = pmeans

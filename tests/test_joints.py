@@ -502,6 +502,42 @@ def test_a_persistent_joint_joins_the_set_nearest_it_by_the_means_without_it():
     assert (lab == truth).all()
     assert max(ori.axial_angle_deg(on[k], truth_means[k]) for k in (0, 1)) < 0.01
 
+def test_a_set_of_two_joints_folds_into_the_set_it_belongs_to():
+    """Bedding drive 304's case: two persistent joints at 71/95 and 69/90 of a scattered
+    58/110 set, 18 deg from its other joints, took a set of their own. Neither holds most of
+    it (no lone joint), but the two hold all of it: no family of joints, so with
+    ``two_joint_share`` its planes join the 58/110 set, whose mean is then the area-weighted
+    mean of all its joints; a set of several joints is left alone."""
+    from compute.joints import joint_shares, mixture_planes
+
+    rng = np.random.default_rng(4)
+    parts = []  # (normals, centroids, areas, truth set)
+    for k, (dip, dd) in enumerate([(57, 111), (60, 108), (55, 114), (59, 106), (56, 112)]):  # the scattered set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(dip, dd), 1.2 * k, 10, rng)
+        parts.append((nn, cc, rng.uniform(0.4, 1.2, 10), 0))
+    for k, (dip, dd) in enumerate([(71, 95), (69, 90)]):  # the two persistent joints
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(dip, dd), -4.0 - 3.0 * k, 12, rng, kappa=30000.0)
+        parts.append((nn, cc, rng.uniform(0.2, 0.6, 12), 0))
+    for k in range(6):  # a bedding set
+        nn, cc = _joint_fragments(ori.dip_dd_to_normal(10 + rng.normal(0, 2), 205 + rng.normal(0, 8)), 0.8 * k, 8, rng)
+        parts.append((nn, cc, rng.uniform(0.3, 1.2, 8), 1))
+    n, c, area, truth = _stack_parts(parts)
+    pair = np.zeros(len(n), bool)
+    pair[50:74] = True
+    init = np.where(pair, 2, _assign_nearest(n, [ori.dip_dd_to_normal(58, 110), ori.dip_dd_to_normal(10, 205)]))
+    shares = joint_shares(n[pair], c[pair], area[pair])
+    assert len(shares) == 2 and abs(shares.sum() - 1) < 1e-12 and shares[0] >= shares[1] > 0.3
+    main = init == 0
+    assert joint_shares(n[main], c[main], area[main])[:2].sum() < 0.6
+    kw = dict(iterations=30, background=0.05, merge_spread=1.0, centroids=c)
+    _, kept = mixture_planes(n, area, init, 25.0, **kw)
+    assert np.isfinite(kept[:, 0]).sum() == 3  # off by default: the pair stays a set
+    lab, means = mixture_planes(n, area, init, 25.0, two_joint_share=0.9, **kw)
+    assert np.isfinite(means[:, 0]).sum() == 2 and (lab == truth).all()
+    for k in (0, 1):
+        assert ori.axial_angle_deg(means[k], ori.orientation_tensor_mean(n[truth == k], area[truth == k])) < 0.01
+
+
 def test_mixture_planes_folds_a_candidate_set_that_drifted_onto_another_set():
     """A candidate from the second pole clustering (``tentative``) that EM pulls within
     30 deg of a set took that set's shallow planes (drive 1082): its planes join the set
