@@ -204,7 +204,13 @@ class JointPlanesConfig:
     rounded_plane_weight: float = 0.0  # a rounded plane's area counts this much in its set's mean (joints.mixture_planes; 1: as any plane)
     grow_curvature: float = 0.02  # planes also take flat points (curvature below this) ...
     grow_angle_deg: float = 25.0  # ... whose normals are this close to the set mean
-    max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent
+    max_bow_m: float = 0.03  # drop curved patches: quadric sagitta over the extent (joints.curved) ...
+    # ... or bending with a radius under this (shotcrete over the arch, rock bumps; 0: off) by a sagitta over
+    # curved_sigma x the scan's surface noise. At 5 m / 1.5 plane precision rose 2-11 points on drives 201-203,
+    # 206, 302 and 304, but the sparse sub-vertical set of bedding drive 304 lost planes and came out 9.3 deg
+    # off (docs/design.md), so it is off
+    curved_radius_m: float = 0.0
+    curved_sigma: float = 1.5
     workers: int = 0  # processes extracting the sets' planes side by side (0: all cores, 1: none)
     parallel_min_points: int = 300_000  # ... used from this many plane-member points on
 
@@ -233,6 +239,9 @@ class JointPlanesConfig:
         _check(0.1 <= self.surface_scale_m <= 10, "joint_planes.surface_scale_m", self.surface_scale_m, "0.1..10 m")
         _check(0.3 <= self.single_joint_share <= 1, "joint_planes.single_joint_share", self.single_joint_share,
                "0.3..1 (1: off)")
+        _check(self.max_bow_m > 0, "joint_planes.max_bow_m", self.max_bow_m, "> 0 m")
+        _check(self.curved_radius_m >= 0, "joint_planes.curved_radius_m", self.curved_radius_m, ">= 0 m (0: off)")
+        _check(self.curved_sigma >= 0, "joint_planes.curved_sigma", self.curved_sigma, ">= 0")
         _check(0.5 <= self.two_joint_share <= 1, "joint_planes.two_joint_share", self.two_joint_share, "0.5..1 (1: off)")
         _check(0 < self.persistent_joint_share <= 1, "joint_planes.persistent_joint_share",
                self.persistent_joint_share, "0..1 (1: off)")

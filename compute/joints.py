@@ -264,21 +264,37 @@ def fit_plane(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return c, n, float(rms)
 
 
-def bow(uv: np.ndarray, h: np.ndarray) -> float:
-    """Bow (m) of a patch: sagitta of its best-fit quadric over its extent.
+def bow(uv: np.ndarray, h: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """How a patch bends, from its best-fit quadric: (sagitta over the extent m, principal
+    curvatures (2,) 1/m, sagitta along each principal direction (2,) m).
 
-    uv (M, 2) in-plane coordinates, h (M,) offsets from the fitted plane. A flat, rough
-    joint face has a small bow at any size; a curved smooth surface (shotcrete over the
-    arched back) bows by ~w^2 / 2R over a half-width w.
+    uv (M, 2) in-plane coordinates, h (M,) offsets from the fitted plane; zeros under 12
+    points. A flat, rough joint face bends by noise only; a curved smooth surface
+    (shotcrete over the arched back, radius about the drive's half-span) bows by
+    ~w^2 / 2R over a half-width w. The sagitta over the extent takes the larger
+    curvature times the patch's longest half-extent squared, so a long, narrow face's
+    poorly fixed curvature across it counts over its length; per direction each
+    curvature goes with the half-extent in its own direction (|k| w^2 / 2).
     """
     if len(uv) < 12:
-        return 0.0
+        return 0.0, np.zeros(2), np.zeros(2)
     u, v = uv[:, 0], uv[:, 1]
     A = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1)
     coef, *_ = np.linalg.lstsq(A, h, rcond=None)
-    k = np.linalg.eigvalsh(np.array([[2 * coef[0], coef[1]], [coef[1], 2 * coef[2]]]))
-    w = 0.5 * float(np.ptp(uv, axis=0).max())
-    return float(np.abs(k).max() * w * w / 2.0)
+    k, e = np.linalg.eigh(np.array([[2 * coef[0], coef[1]], [coef[1], 2 * coef[2]]]))
+    w = 0.5 * np.ptp(uv @ e, axis=0)
+    extent = 0.5 * float(np.ptp(uv, axis=0).max())
+    return float(np.abs(k).max() * extent * extent / 2.0), k, np.abs(k) * w * w / 2.0
+
+
+def curved(uv: np.ndarray, h: np.ndarray, max_bow_m: float, radius_m: float = 0.0,
+           min_sagitta_m: float = 0.0) -> bool:
+    """Whether a patch (``bow``'s uv (M, 2), h (M,)) is curved, not a joint face: its
+    sagitta over the extent exceeds ``max_bow_m``, or (``radius_m`` > 0) in some direction
+    it bends with a radius under ``radius_m`` and by a sagitta over ``min_sagitta_m``
+    (more than the noise makes)."""
+    extent, k, sag = bow(uv, h)
+    return bool(extent > max_bow_m or ((np.abs(k) * radius_m > 1.0) & (sag > min_sagitta_m)).any())
 
 
 def outline_2d(uv: np.ndarray, method: str = "cells", max_edge: float = 0.05,
@@ -687,7 +703,7 @@ def set_planes(p: np.ndarray, set_normal: np.ndarray, cfg, link_r: float, min_po
         e1, e2 = ori.plane_basis(f.normal)
         d = p[f.idx] - f.centroid
         uv = np.stack([d @ e1, d @ e2], axis=1)
-        if bow(uv, d @ f.normal) > cfg.max_bow_m:
+        if curved(uv, d @ f.normal, cfg.max_bow_m, cfg.curved_radius_m, cfg.curved_sigma * s):
             continue
         if not outline:
             grid, _, used = plane_cells(uv, cell)

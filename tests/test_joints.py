@@ -708,6 +708,40 @@ def test_cell_purity_equals_a_plain_count_per_cell(spread):
     assert np.allclose(got, want, rtol=0, atol=1e-12)
 
 
+def _patch(size_uv, radius_m, rng, n=3000, noise_m=0.002, along_u=True):
+    """n points (uv (n, 2), h (n,)) on a size_uv (2,) m patch bent about one axis with
+    ``radius_m`` (inf: flat), plus Gaussian noise."""
+    uv = rng.uniform(-0.5, 0.5, (n, 2)) * np.asarray(size_uv)
+    x = uv[:, 0] if along_u else uv[:, 1]
+    h = np.zeros(n) if np.isinf(radius_m) else x * x / (2 * radius_m)
+    return uv, h + rng.normal(0, noise_m, n)
+
+
+def test_curved_tells_shotcrete_over_the_arch_from_a_flat_face():
+    """Flat faces with 2 mm noise are no curve; shotcrete over the arched back (radius
+    2.8 m) is, on a 1 m patch by its 45 mm sagitta, and on a 0.4 m one (7 mm, under
+    max_bow_m) only with the radius test; a gently warped face (radius 20 m, 6 mm over
+    1 m) is kept. A long, narrow flat face bends by noise only in each direction."""
+    from compute.joints import bow, curved
+
+    rng = np.random.default_rng(5)
+    on = (0.03, 5.0, 1.5 * 0.002)
+    for size in [(1.0, 1.0), (0.6, 0.4), (0.25, 0.2)]:
+        uv, h = _patch(size, np.inf, rng)
+        assert not curved(uv, h, 0.03) and not curved(uv, h, *on), size
+    for size in [(2.4, 0.3), (0.3, 2.4)]:
+        assert bow(*_patch(size, np.inf, rng))[2].max() < 0.002, size
+    extent, k, sag = bow(*_patch((1.0, 1.0), 2.8, rng))
+    assert abs(np.abs(k).max() - 1 / 2.8) < 0.02 and abs(sag.max() - 0.125 / 2.8) < 0.003
+    assert abs(extent - 0.125 / 2.8) < 0.005
+    arch = _patch((1.0, 1.0), 2.8, rng)
+    assert curved(*arch, 0.03) and curved(*arch, *on)
+    small = _patch((0.4, 0.3), 2.8, rng, along_u=False)  # bent across v, the short side
+    assert bow(*small)[0] < 0.03 and not curved(*small, 0.03) and curved(*small, *on)
+    assert not curved(*_patch((1.0, 0.6), 20.0, rng), *on)
+    assert bow(np.zeros((5, 2)), np.zeros(5))[0] == 0.0  # too few points: no bend
+
+
 def test_split_at_seams_parts_exposures_of_one_joint_and_keeps_a_face_whole():
     """Two coplanar 1 m faces 8 cm apart (a strip of broken rock between) are two planes
     at a 2.5 cm link; a face with 1.5 cm gaps in it stays one, and small pieces beside a
