@@ -1004,7 +1004,7 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
     would leave the joint's planes beyond that set's cone. So is a set whose two largest
     joints (``joint_shares``) hold more than ``two_joint_share`` of its area (bedding drive
     304: two persistent joints of the 60/110 set, 18 deg off it, 97 % of a 69.8/92.6 set's
-    area; real sets on drives 201-206 and 301-305 hold at most 84 % on two joints).
+    area; real sets on drives 201-204, 206 and 301-305 hold at most 84 % on two joints).
     ``tentative`` (K,) bool marks
     the sets found only among the poles no other set took (``cluster_poles``): one whose
     mean ends within ``tentative_min_deg`` of a set that is not tentative took that set's
