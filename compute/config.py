@@ -181,7 +181,8 @@ class JointPlanesConfig:
     background_share: float = 0.1  # ... initial share of planes belonging to no set
     set_merge_spread: float = 1.0  # ... two sets closer than this x the sum of their 63 % cone angles merge (0: off)
     single_joint_share: float = 0.8  # ... a set whose largest joint holds more than this share of its plane area is one joint, not a set (1: off) ...
-    # ... as is a set whose two largest joints hold more than this share (joints.joint_shares; 1: off)
+    # ... as is a set whose two largest joints hold more than this share (joints.joint_shares; 1: off; with
+    # single_joint_share 1 neither test runs)
     two_joint_share: float = 0.9
     single_joint_merge_deg: float = 30.0  # ... and joins the nearest set within this angle
     # a joint holding at least this share of its set's plane area joins the set nearest it by the means
