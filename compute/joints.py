@@ -1099,7 +1099,8 @@ def mixture_planes(normals: np.ndarray, areas: np.ndarray, labels: np.ndarray, m
             for j in range(len(M)):
                 m = comp == j
                 lone[j] = m.any() and (largest_joint_share(n[m], centroids[m], a[m]) > single_joint_share
-                                       or joint_shares(n[m], centroids[m], a[m])[:2].sum() > two_joint_share)
+                                       or two_joint_share < 1
+                                       and joint_shares(n[m], centroids[m], a[m])[:2].sum() > two_joint_share)
         tent = np.zeros(len(M), bool) if tentative is None else np.asarray(tentative, bool)[ids]
         reach = np.where(lone, single_joint_merge_deg, np.where(tent, tentative_min_deg, -1.0))  # (K,) deg
         for j in np.flatnonzero(reach > 0):
